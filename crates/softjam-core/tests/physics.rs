@@ -1,0 +1,180 @@
+//! The kernels checked as physics: forces are −∇V, Newton's third law, neighbour lists agree
+//! with brute force, dV_i/dt agrees with the finite difference of V_i.
+
+use softjam_core::fields::{energy_brute_force, energy_rates, force_pass, particle_energies};
+use softjam_core::neighbour::brute_force;
+use softjam_core::rng::{uniform, Purpose};
+use softjam_core::{box_length, species_radii, Harmonic, PeriodicBox, Vector, VerletList};
+
+fn random_config<const D: usize>(n: usize, phi: f64, seed: u64) -> (Vec<Vector<D>>, Vec<f64>, PeriodicBox<D>) {
+    let radii = species_radii(n);
+    let bx = PeriodicBox::<D>::new(box_length(D, &radii, phi));
+    let pos = (0..n)
+        .map(|i| {
+            let mut x = [0.0; D];
+            for k in 0..D {
+                x[k] = uniform(seed, Purpose::InitialPosition, 0, (i * D + k) as u64) * bx.side();
+            }
+            x
+        })
+        .collect();
+    (pos, radii, bx)
+}
+
+fn list<const D: usize>(pos: &[Vector<D>], radii: &[f64], bx: &PeriodicBox<D>, skin: f64) -> VerletList<D> {
+    let mut l = VerletList::new(skin);
+    l.build(pos, radii, bx).expect("box is large enough");
+    l
+}
+
+fn force_is_minus_gradient<const D: usize>(n: usize, phi: f64) {
+    let (pos, radii, bx) = random_config::<D>(n, phi, 11);
+    let l = list(&pos, &radii, &bx, 0.3);
+    let mut f = vec![[0.0; D]; n];
+    let sums = force_pass(&Harmonic, &pos, &radii, &l, &bx, &mut f);
+    let e0 = energy_brute_force(&Harmonic, &pos, &radii, &bx);
+    assert!((sums.energy - e0).abs() <= 1e-12 * e0, "energy {} vs brute force {}", sums.energy, e0);
+    assert!(sums.contacts > n as u64, "configuration should overlap, got {} contacts", sums.contacts);
+    let h = 1e-6;
+    let mut worst: f64 = 0.0;
+    for i in (0..n).step_by(7) {
+        for k in 0..D {
+            let mut p = pos.clone();
+            p[i][k] = pos[i][k] + h;
+            let ep = energy_brute_force(&Harmonic, &p, &radii, &bx);
+            p[i][k] = pos[i][k] - h;
+            let em = energy_brute_force(&Harmonic, &p, &radii, &bx);
+            let fd = -(ep - em) / (2.0 * h);
+            worst = worst.max((fd - f[i][k]).abs());
+        }
+    }
+    assert!(worst < 1e-6, "largest |F + dV/dx| = {worst}");
+    for k in 0..D {
+        let total: f64 = f.iter().map(|x| x[k]).sum();
+        assert!(total.abs() < 1e-10, "ΣF_{k} = {total}");
+    }
+}
+
+#[test]
+fn force_is_minus_gradient_2d() {
+    force_is_minus_gradient::<2>(200, 1.0);
+}
+
+#[test]
+fn force_is_minus_gradient_3d() {
+    force_is_minus_gradient::<3>(200, 0.8);
+}
+
+fn sorted_rows<const D: usize>(l: &VerletList<D>) -> Vec<Vec<u32>> {
+    (0..l.len())
+        .map(|i| {
+            let mut r = l.neighbours(i).to_vec();
+            r.sort_unstable();
+            r
+        })
+        .collect()
+}
+
+fn list_matches_brute_force<const D: usize>(n: usize, phi: f64, skin: f64) {
+    let (pos, radii, bx) = random_config::<D>(n, phi, 5);
+    let l = list(&pos, &radii, &bx, skin);
+    let bf = brute_force(&pos, &bx, |i, j| (radii[i] + radii[j] + skin).powi(2));
+    assert_eq!(sorted_rows(&l), bf);
+    assert!(l.pairs() > 0);
+}
+
+#[test]
+fn neighbour_list_is_brute_force_2d() {
+    list_matches_brute_force::<2>(3000, 0.9, 0.3);
+}
+
+#[test]
+fn neighbour_list_is_brute_force_3d() {
+    list_matches_brute_force::<3>(3000, 0.7, 0.3);
+}
+
+/// Boxes only a little wider than twice the cutoff (2 cells per side) take the all-pairs path.
+#[test]
+fn neighbour_list_is_brute_force_in_small_boxes() {
+    let cutoff = 2.8 + 0.3;
+    for n in [16usize, 24] {
+        // 2D: L = 2.1 × cutoff; choose φ accordingly.
+        let radii = species_radii(n);
+        let l2 = 2.1 * cutoff;
+        let phi2 = softjam_core::geometry::packing_fraction(2, &radii, l2);
+        list_matches_brute_force::<2>(n, phi2, 0.3);
+        let l3 = 2.05 * cutoff;
+        let phi3 = softjam_core::geometry::packing_fraction(3, &radii, l3);
+        list_matches_brute_force::<3>(n, phi3, 0.3);
+    }
+    // Three cells per side: the smallest box where the cell stencil is used.
+    let radii = species_radii(40);
+    let phi = softjam_core::geometry::packing_fraction(2, &radii, 3.05 * cutoff);
+    list_matches_brute_force::<2>(40, phi, 0.3);
+}
+
+#[test]
+fn too_small_a_box_is_a_clear_error() {
+    let radii = species_radii(4);
+    let bx = PeriodicBox::<2>::new(5.0);
+    let pos = vec![[0.5, 0.5], [1.5, 2.5], [3.0, 1.0], [4.0, 4.0]];
+    let mut l = VerletList::new(0.3);
+    let err = l.build(&pos, &radii, &bx).expect_err("L = 5 < 2 × 3.1");
+    assert!(err.to_string().contains("box side L = 5.0000"), "{err}");
+}
+
+#[test]
+fn particle_energies_sum_to_total() {
+    let (pos, radii, bx) = random_config::<2>(500, 0.95, 2);
+    let l = list(&pos, &radii, &bx, 0.3);
+    let vi = particle_energies(&Harmonic, &pos, &radii, &l, &bx);
+    let e = energy_brute_force(&Harmonic, &pos, &radii, &bx);
+    assert!((vi.iter().sum::<f64>() - e).abs() < 1e-12 * e);
+}
+
+/// dV_i/dt from one frame equals (V_i(x + h v) − V_i(x − h v)) / 2h for any velocity field.
+fn energy_rate_is_finite_difference<const D: usize>(phi: f64) {
+    let n = 400;
+    let (pos, radii, bx) = random_config::<D>(n, phi, 9);
+    let vel: Vec<Vector<D>> = (0..n)
+        .map(|i| {
+            let mut v = [0.0; D];
+            for k in 0..D {
+                v[k] = uniform(4, Purpose::InitialPosition, 1, (i * D + k) as u64) - 0.5;
+            }
+            v
+        })
+        .collect();
+    let l = list(&pos, &radii, &bx, 0.5);
+    let rates = energy_rates(&Harmonic, &pos, &vel, &radii, &l, &bx);
+    let h = 1e-6;
+    let shifted = |s: f64| -> Vec<f64> {
+        let p: Vec<Vector<D>> = pos
+            .iter()
+            .zip(&vel)
+            .map(|(x, v)| {
+                let mut y = *x;
+                for k in 0..D {
+                    y[k] += s * v[k];
+                }
+                bx.wrap(&y).0
+            })
+            .collect();
+        particle_energies(&Harmonic, &p, &radii, &l, &bx)
+    };
+    let (ep, em) = (shifted(h), shifted(-h));
+    for i in 0..n {
+        let fd = (ep[i] - em[i]) / (2.0 * h);
+        assert!((fd - rates[i]).abs() < 1e-6, "particle {i}: {fd} vs {}", rates[i]);
+    }
+}
+
+#[test]
+fn energy_rate_is_finite_difference_2d() {
+    energy_rate_is_finite_difference::<2>(0.95);
+}
+
+#[test]
+fn energy_rate_is_finite_difference_3d() {
+    energy_rate_is_finite_difference::<3>(0.75);
+}
