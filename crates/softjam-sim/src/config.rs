@@ -1,0 +1,284 @@
+//! Run configuration: TOML (versioned, unknown keys rejected) plus command-line overrides,
+//! resolved into a [`Plan`] that can no longer be invalid.
+
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+pub const CONFIG_VERSION: u32 = 1;
+
+/// Default cap on Δt. Gershgorin's bound on the Hessian gives λ_max ≤ Σ_j 2(k_ij + |U′|/r)
+/// ≈ 4z/D_min² per particle; with the smallest contact D = 2 and up to z = 12 contacts that is
+/// λ_max ≤ 12, so explicit Euler (stable for Δt < 2/λ_max) is stable below 0.167. 0.1 keeps a
+/// margin of 1.7 and matches the capped numpy reference in MODEL.md.
+pub const DEFAULT_DT_MAX: f64 = 0.1;
+
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ConfigError {
+    #[error("invalid `{field}` = {value}: {allowed}")]
+    Invalid { field: &'static str, value: String, allowed: String },
+    #[error("config is not valid TOML or has an unknown key: {0}")]
+    Toml(String),
+    #[error("init file {path}: {reason}")]
+    InitFile { path: String, reason: String },
+}
+
+fn invalid(field: &'static str, value: impl std::fmt::Display, allowed: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid { field, value: value.to_string(), allowed: allowed.into() }
+}
+
+/// A number or the word "none", for `dt_max`.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Cap {
+    Value(f64),
+    Word(CapWord),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CapWord {
+    None,
+}
+
+impl Cap {
+    pub fn parse(s: &str) -> Result<Self, ConfigError> {
+        if s.eq_ignore_ascii_case("none") {
+            Ok(Cap::Word(CapWord::None))
+        } else {
+            s.parse().map(Cap::Value).map_err(|_| invalid("dt_max", s, "a positive number or `none`"))
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum InitKind {
+    Uniform,
+    ThermalSwell,
+    File,
+}
+
+/// `[init]`: how the t = 0 configuration is made.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitConfig {
+    pub kind: InitKind,
+    /// thermal-swell: packing fraction of the equilibration.
+    pub phi0: f64,
+    /// thermal-swell: temperature of the equilibration (k_B = 1).
+    pub temperature: f64,
+    /// thermal-swell: equilibration time.
+    pub t_equil: f64,
+    /// thermal-swell: fixed Euler–Maruyama step of the equilibration.
+    pub dt_equil: f64,
+    /// file: a CSV table with columns x, y[, z], radius.
+    pub path: Option<PathBuf>,
+    /// file: the box side; derived from φ and the radii when absent.
+    #[serde(rename = "box")]
+    pub box_side: Option<f64>,
+}
+
+impl Default for InitConfig {
+    fn default() -> Self {
+        Self { kind: InitKind::Uniform, phi0: 0.5, temperature: 0.01, t_equil: 10.0, dt_equil: 0.01, path: None, box_side: None }
+    }
+}
+
+/// `[frames]`: when particle frames are taken.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FramesConfig {
+    pub per_decade: u32,
+    pub t_min: f64,
+    pub times: Vec<f64>,
+}
+
+impl Default for FramesConfig {
+    fn default() -> Self {
+        Self { per_decade: 4, t_min: 1.0, times: Vec::new() }
+    }
+}
+
+/// The run file as written by a user; every key has a default.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    pub version: u32,
+    pub dim: u32,
+    pub n: u64,
+    pub phi: f64,
+    pub seed: u64,
+    /// Adaptive step Δt = a / v_max.
+    pub a: f64,
+    /// A fixed Δt instead of the adaptive rule (for comparisons with other codes).
+    pub dt: Option<f64>,
+    pub dt_max: Cap,
+    pub t_end: f64,
+    /// Stop after this many steps even before t_end.
+    pub steps: Option<u64>,
+    pub skin: f64,
+    /// Worker threads; 0 = all cores.
+    pub threads: usize,
+    pub init: InitConfig,
+    pub frames: FramesConfig,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            version: CONFIG_VERSION,
+            dim: 2,
+            n: 4096,
+            phi: 0.9,
+            seed: 1,
+            a: 0.02,
+            dt: None,
+            dt_max: Cap::Value(DEFAULT_DT_MAX),
+            t_end: 100.0,
+            steps: None,
+            skin: 0.3,
+            threads: 0,
+            init: InitConfig::default(),
+            frames: FramesConfig::default(),
+        }
+    }
+}
+
+/// How Δt is chosen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TimeStep {
+    /// Δt = min(a / v_max, cap).
+    Adaptive { a: f64, cap: Option<f64> },
+    Fixed(f64),
+}
+
+/// A validated run: every field is within its allowed range.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Plan {
+    pub config: RunConfig,
+    pub dim: usize,
+    pub n: usize,
+    pub time_step: TimeStep,
+}
+
+impl RunConfig {
+    pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
+        toml::from_str(text).map_err(|e| ConfigError::Toml(e.to_string()))
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_else(|e| format!("# config could not be written: {e}"))
+    }
+
+    /// Checks every field and resolves the plan.
+    pub fn validate(self) -> Result<Plan, ConfigError> {
+        if self.version != CONFIG_VERSION {
+            return Err(invalid("version", self.version, format!("this softjam reads version {CONFIG_VERSION}")));
+        }
+        let dim = match self.dim {
+            2 | 3 => self.dim as usize,
+            d => return Err(invalid("dim", d, "must be 2 or 3")),
+        };
+        let file_init = self.init.kind == InitKind::File;
+        if !file_init && (self.n < 2 || self.n % 2 != 0 || self.n > u32::MAX as u64) {
+            return Err(invalid("n", self.n, "must be even and in [2, 4294967294]: N/2 small and N/2 large particles"));
+        }
+        let phi_given = !(file_init && self.init.box_side.is_some());
+        if phi_given && !(self.phi > 0.0 && self.phi <= 2.0) {
+            return Err(invalid("phi", self.phi, "must be in (0, 2]"));
+        }
+        let time_step = match self.dt {
+            Some(dt) if !(dt > 0.0 && dt.is_finite()) => return Err(invalid("dt", dt, "a fixed step must be positive and finite")),
+            Some(dt) => TimeStep::Fixed(dt),
+            None => {
+                if !(self.a > 0.0 && self.a.is_finite()) {
+                    return Err(invalid("a", self.a, "must be positive and finite (Δt = a / v_max)"));
+                }
+                let cap = match self.dt_max {
+                    Cap::Value(c) if c > 0.0 && c.is_finite() => Some(c),
+                    Cap::Value(c) => return Err(invalid("dt_max", c, "must be positive and finite, or `none`")),
+                    Cap::Word(CapWord::None) => None,
+                };
+                TimeStep::Adaptive { a: self.a, cap }
+            }
+        };
+        if !(self.t_end > 0.0 && self.t_end.is_finite()) {
+            return Err(invalid("t_end", self.t_end, "must be positive and finite"));
+        }
+        if self.steps == Some(0) {
+            return Err(invalid("steps", 0, "must be at least 1 (or left out)"));
+        }
+        if !(self.skin > 0.0 && self.skin.is_finite()) {
+            return Err(invalid("skin", self.skin, "must be positive and finite"));
+        }
+        let i = &self.init;
+        if i.kind == InitKind::ThermalSwell {
+            if !(i.phi0 > 0.0 && i.phi0 <= self.phi) {
+                return Err(invalid("init.phi0", i.phi0, format!("must be in (0, phi = {}]", self.phi)));
+            }
+            if !(i.temperature >= 0.0 && i.temperature.is_finite()) {
+                return Err(invalid("init.temperature", i.temperature, "must be ≥ 0 and finite"));
+            }
+            if !(i.t_equil >= 0.0 && i.t_equil.is_finite()) {
+                return Err(invalid("init.t_equil", i.t_equil, "must be ≥ 0 and finite"));
+            }
+            if !(i.dt_equil > 0.0 && i.dt_equil <= DEFAULT_DT_MAX) {
+                return Err(invalid("init.dt_equil", i.dt_equil, format!("must be in (0, {DEFAULT_DT_MAX}]")));
+            }
+        }
+        if file_init && i.path.is_none() {
+            return Err(invalid("init.path", "(missing)", "kind = \"file\" needs a path to a CSV table"));
+        }
+        if let Some(b) = i.box_side {
+            if !(b > 0.0 && b.is_finite()) {
+                return Err(invalid("init.box", b, "must be positive and finite"));
+            }
+        }
+        let f = &self.frames;
+        if f.per_decade > 0 && !(f.t_min > 0.0 && f.t_min.is_finite()) {
+            return Err(invalid("frames.t_min", f.t_min, "must be positive and finite"));
+        }
+        if let Some(t) = f.times.iter().find(|t| !(t.is_finite() && **t >= 0.0 && **t <= self.t_end)) {
+            return Err(invalid("frames.times", t, format!("each time must be in [0, t_end = {}]", self.t_end)));
+        }
+        let n = self.n as usize;
+        Ok(Plan { dim, n, time_step, config: self })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_round_trip() {
+        let c = RunConfig::default();
+        let back = RunConfig::from_toml(&c.to_toml()).expect("own output parses");
+        assert_eq!(back, c);
+        assert!(c.validate().is_ok());
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_named() {
+        let e = RunConfig::from_toml("version = 1\nnn = 4").expect_err("unknown key");
+        assert!(e.to_string().contains("nn"), "{e}");
+        let bad = |f: fn(&mut RunConfig), field: &str| {
+            let mut c = RunConfig::default();
+            f(&mut c);
+            let e = c.validate().expect_err(field);
+            assert!(e.to_string().contains(&format!("`{field}`")), "{e}");
+        };
+        bad(|c| c.n = 3, "n");
+        bad(|c| c.n = 0, "n");
+        bad(|c| c.phi = 0.0, "phi");
+        bad(|c| c.phi = -1.0, "phi");
+        bad(|c| c.dim = 4, "dim");
+        bad(|c| c.a = 0.0, "a");
+        bad(|c| c.t_end = 0.0, "t_end");
+        bad(|c| c.version = 2, "version");
+        bad(|c| c.dt_max = Cap::Value(-1.0), "dt_max");
+        assert_eq!(Cap::parse("none"), Ok(Cap::Word(CapWord::None)));
+        let c = RunConfig::from_toml("dt_max = \"none\"").expect("none parses");
+        assert_eq!(c.validate().map(|p| p.time_step), Ok(TimeStep::Adaptive { a: 0.02, cap: None }));
+    }
+}

@@ -1,0 +1,193 @@
+//! The particle state in internal (cell-sorted) order and the two passes of an Euler step.
+
+use rayon::prelude::*;
+use softjam_core::fields::{force_pass, ForceSums, CHUNK};
+use softjam_core::neighbour::cell_order;
+use softjam_core::rng::{normal_pair, Purpose};
+use softjam_core::{Frame, Harmonic, NeighbourError, PeriodicBox, Vector, VerletList};
+
+/// Particles, their forces and the neighbour list. Arrays are kept in cell order (re-sorted
+/// at every list rebuild) for locality; `ids` maps back to the stable particle identity.
+#[derive(Clone, Debug)]
+pub struct System<const D: usize> {
+    pub(crate) bx: PeriodicBox<D>,
+    pub(crate) pos: Vec<Vector<D>>,
+    pub(crate) img: Vec<[i32; D]>,
+    pub(crate) radii: Vec<f64>,
+    pub(crate) ids: Vec<u32>,
+    pub(crate) forces: Vec<Vector<D>>,
+    pub(crate) list: VerletList<D>,
+    pub(crate) sums: ForceSums,
+}
+
+impl<const D: usize> System<D> {
+    /// Positions (any real values; wrapped here) and radii in identity order.
+    pub fn new(bx: PeriodicBox<D>, positions: &[Vector<D>], radii: &[f64], skin: f64) -> Result<Self, NeighbourError> {
+        let (pos, img): (Vec<_>, Vec<_>) = positions.iter().map(|x| bx.wrap(x)).unzip();
+        VerletList::<D>::check_box(&bx, VerletList::<D>::contact_cutoff(radii, skin))?;
+        let n = positions.len();
+        let mut s = Self {
+            bx,
+            pos,
+            img,
+            radii: radii.to_vec(),
+            ids: (0..n as u32).collect(),
+            forces: vec![[0.0; D]; n],
+            list: VerletList::new(skin),
+            sums: ForceSums::default(),
+        };
+        s.rebuild()?;
+        s.compute_forces();
+        Ok(s)
+    }
+
+    pub fn len(&self) -> usize {
+        self.pos.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.pos.is_empty()
+    }
+
+    pub fn box_(&self) -> &PeriodicBox<D> {
+        &self.bx
+    }
+
+    pub fn sums(&self) -> &ForceSums {
+        &self.sums
+    }
+
+    pub fn rebuilds(&self) -> u64 {
+        self.list.builds()
+    }
+
+    /// Heap bytes held by the state and its neighbour list.
+    pub fn bytes(&self) -> usize {
+        let per = |cap: usize, sz: usize| cap * sz;
+        per(self.pos.capacity(), 8 * D)
+            + per(self.img.capacity(), 4 * D)
+            + per(self.radii.capacity(), 8)
+            + per(self.ids.capacity(), 4)
+            + per(self.forces.capacity(), 8 * D)
+            + self.list.bytes()
+    }
+
+    /// Re-sorts the particles in cell order and rebuilds the Verlet list.
+    pub fn rebuild(&mut self) -> Result<(), NeighbourError> {
+        let cutoff = VerletList::<D>::contact_cutoff(&self.radii, self.list.skin());
+        let order = cell_order(&self.pos, &self.bx, cutoff);
+        permute(&mut self.pos, &order);
+        permute(&mut self.img, &order);
+        permute(&mut self.radii, &order);
+        permute(&mut self.ids, &order);
+        permute(&mut self.forces, &order);
+        self.list.build(&self.pos, &self.radii, &self.bx)
+    }
+
+    /// Forces on the current configuration; the system sums are kept.
+    pub fn compute_forces(&mut self) -> ForceSums {
+        self.sums = force_pass(&Harmonic, &self.pos, &self.radii, &self.list, &self.bx, &mut self.forces);
+        self.sums
+    }
+
+    /// x ← x + Δt·F (+ √(2TΔt)·ξ when `noise` is given), wrapped; rebuilds the list when some
+    /// particle moved more than half the skin since the last build.
+    pub fn advance(&mut self, dt: f64, noise: Option<Noise>) -> Result<(), NeighbourError> {
+        let bx = self.bx;
+        let x_build = self.list.build_positions();
+        let ids = &self.ids;
+        let amp = noise.map_or(0.0, |n| (2.0 * n.temperature * dt).sqrt());
+        let max_d2 = self
+            .pos
+            .par_chunks_mut(CHUNK)
+            .zip(self.img.par_chunks_mut(CHUNK))
+            .zip(self.forces.par_chunks(CHUNK))
+            .enumerate()
+            .map(|(c, ((xs, ims), fs))| {
+                let mut m: f64 = 0.0;
+                for (k, ((x, im), f)) in xs.iter_mut().zip(ims.iter_mut()).zip(fs).enumerate() {
+                    let i = c * CHUNK + k;
+                    let mut step = [0.0; D];
+                    for a in 0..D {
+                        step[a] = dt * f[a];
+                    }
+                    if let Some(n) = noise {
+                        add_noise::<D>(&mut step, amp, n, ids[i]);
+                    }
+                    for a in 0..D {
+                        let (y, w) = bx.wrap1(x[a] + step[a]);
+                        x[a] = y;
+                        im[a] += w;
+                    }
+                    let d = bx.delta(x, &x_build[i]);
+                    m = m.max(softjam_core::dot(&d, &d));
+                }
+                m
+            })
+            .reduce(|| 0.0, f64::max);
+        let half = 0.5 * self.list.skin();
+        if max_d2 > half * half {
+            self.rebuild()?;
+        }
+        Ok(())
+    }
+
+    /// The configuration in identity order, with velocities v_i = F_i.
+    pub fn frame(&self, step: u64, t: f64) -> Frame<D> {
+        let n = self.len();
+        let mut f = Frame {
+            step,
+            t,
+            box_side: self.bx.side(),
+            radii: vec![0.0; n],
+            positions: vec![[0.0; D]; n],
+            images: vec![[0; D]; n],
+            velocities: vec![[0.0; D]; n],
+        };
+        for (i, &id) in self.ids.iter().enumerate() {
+            let id = id as usize;
+            f.radii[id] = self.radii[i];
+            f.positions[id] = self.pos[i];
+            f.images[id] = self.img[i];
+            f.velocities[id] = self.forces[i];
+        }
+        f
+    }
+
+    /// Scales every radius by `factor` (the thermal-swell protocol) and rebuilds.
+    pub fn scale_radii(&mut self, factor: f64) -> Result<(), NeighbourError> {
+        for r in &mut self.radii {
+            *r *= factor;
+        }
+        VerletList::<D>::check_box(&self.bx, VerletList::<D>::contact_cutoff(&self.radii, self.list.skin()))?;
+        self.rebuild()?;
+        self.compute_forces();
+        Ok(())
+    }
+}
+
+/// Thermal noise of an Euler–Maruyama step, keyed by (seed, step, particle identity).
+#[derive(Clone, Copy, Debug)]
+pub struct Noise {
+    pub seed: u64,
+    pub step: u64,
+    pub temperature: f64,
+}
+
+#[inline]
+fn add_noise<const D: usize>(step: &mut [f64; D], amp: f64, n: Noise, id: u32) {
+    let pairs = D.div_ceil(2) as u64;
+    for p in 0..pairs {
+        let (g0, g1) = normal_pair(n.seed, Purpose::ThermalNoise, n.step, u64::from(id) * pairs + p);
+        let a = 2 * p as usize;
+        step[a] += amp * g0;
+        if a + 1 < D {
+            step[a + 1] += amp * g1;
+        }
+    }
+}
+
+fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
+    let out: Vec<T> = order.par_iter().map(|&o| v[o as usize]).collect();
+    *v = out;
+}
