@@ -5,6 +5,10 @@
 use crate::{PeriodicBox, Vector};
 use rayon::prelude::*;
 
+/// Flag in a signed pair id: the particle is the second of the pair (the pair force on it is
+/// minus the stored one).
+pub const SECOND: u32 = 1 << 31;
+
 /// Particles per parallel work item when building.
 const CHUNK: usize = 2048;
 
@@ -83,10 +87,12 @@ impl<const D: usize> Grid<D> {
         (start, items)
     }
 
-    /// The 3^d neighbouring cells of c (c included), in a fixed order.
-    fn stencil(&self, c: &[usize; D]) -> Vec<usize> {
-        let mut out = Vec::with_capacity(3usize.pow(D as u32));
-        for s in 0..3usize.pow(D as u32) {
+    /// The 3^d neighbouring cells of c (c included), in a fixed order, written into `out`;
+    /// returns how many were written.
+    #[inline]
+    fn stencil(&self, c: &[usize; D], out: &mut [usize; 27]) -> usize {
+        let m = 3usize.pow(D as u32);
+        for (s, slot) in out.iter_mut().enumerate().take(m) {
             let mut cc = [0; D];
             let mut r = s;
             for k in 0..D {
@@ -94,18 +100,27 @@ impl<const D: usize> Grid<D> {
                 r /= 3;
                 cc[k] = (c[k] + self.nc + o - 1) % self.nc;
             }
-            out.push(self.index(&cc));
+            *slot = self.index(&cc);
         }
-        out
+        m
     }
 }
 
-/// A Verlet list in compressed rows: the neighbours of i are `nbr[start[i]..start[i+1]]`.
+/// A Verlet list kept twice, in compressed rows:
+/// - the half list: pairs (i, j) with j > i, `half[hstart[i]..hstart[i+1]]`; a pair's position
+///   there is its pair id. Pair terms (the square root and the divisions) are computed once per
+///   pair in this order.
+/// - the full list: every neighbour j of i with the id of the pair, `full[fstart[i]..]`, used to
+///   gather pair terms into per-particle sums without write conflicts, in a fixed order.
 #[derive(Clone, Debug, Default)]
 pub struct VerletList<const D: usize> {
     skin: f64,
-    start: Vec<u32>,
-    nbr: Vec<u32>,
+    hstart: Vec<u32>,
+    half: Vec<u32>,
+    half_first: Vec<u32>,
+    fstart: Vec<u32>,
+    full: Vec<u32>,
+    full_pair: Vec<u32>,
     x_build: Vec<Vector<D>>,
     builds: u64,
 }
@@ -130,25 +145,63 @@ impl<const D: usize> VerletList<D> {
     }
 
     pub fn len(&self) -> usize {
-        self.start.len().saturating_sub(1)
+        self.fstart.len().saturating_sub(1)
     }
 
     pub fn is_empty(&self) -> bool {
         self.len() == 0
     }
 
+    /// Ordered pairs (twice the number of unordered pairs).
     pub fn pairs(&self) -> usize {
-        self.nbr.len()
+        self.full.len()
     }
 
+    /// Unordered pairs: the length of the half list.
+    pub fn half_pairs(&self) -> usize {
+        self.half.len()
+    }
+
+    /// Every neighbour of i.
     #[inline(always)]
     pub fn neighbours(&self, i: usize) -> &[u32] {
-        &self.nbr[self.start[i] as usize..self.start[i + 1] as usize]
+        &self.full[self.fstart[i] as usize..self.fstart[i + 1] as usize]
+    }
+
+    /// Pair ids of i's full row, with [`SECOND`] set where i is the second particle of the pair.
+    #[inline(always)]
+    pub fn signed_pairs(&self, i: usize) -> &[u32] {
+        &self.full_pair[self.fstart[i] as usize..self.fstart[i + 1] as usize]
+    }
+
+    /// The first particle of every half-list pair, in pair-id order (the second is `half`).
+    #[inline(always)]
+    pub fn pair_firsts(&self) -> &[u32] {
+        &self.half_first
+    }
+
+    /// The second particle of every half-list pair, in pair-id order.
+    #[inline(always)]
+    pub fn pair_seconds(&self) -> &[u32] {
+        &self.half
+    }
+
+    /// The neighbours j > i; pair ids are `half_offset(i)` onwards.
+    #[inline(always)]
+    pub fn half_neighbours(&self, i: usize) -> &[u32] {
+        &self.half[self.hstart[i] as usize..self.hstart[i + 1] as usize]
+    }
+
+    /// Pair id of the first pair in i's half row.
+    #[inline(always)]
+    pub fn half_offset(&self, i: usize) -> usize {
+        self.hstart[i] as usize
     }
 
     /// Heap bytes held by the list.
     pub fn bytes(&self) -> usize {
-        self.start.capacity() * 4 + self.nbr.capacity() * 4 + self.x_build.capacity() * 8 * D
+        4 * (self.hstart.capacity() + self.half.capacity() + self.half_first.capacity() + self.fstart.capacity() + self.full.capacity() + self.full_pair.capacity())
+            + self.x_build.capacity() * 8 * D
     }
 
     /// The largest contact cutoff the list needs: 2·R_max + skin.
@@ -182,21 +235,23 @@ impl<const D: usize> VerletList<D> {
     {
         Self::check_box(bx, cutoff)?;
         let n = pos.len();
+        assert!(n < SECOND as usize, "at most 2^31 particles");
         let grid = Grid::new(bx, cutoff);
+        let close = |i: usize, j: usize| {
+            let d = bx.delta(&pos[i], &pos[j]);
+            crate::dot(&d, &d) < cut2(i, j)
+        };
+        let chunks = n.div_ceil(CHUNK);
+        // Half rows (j > i), built per chunk of particles in parallel, concatenated in order.
         let rows: Vec<(Vec<u32>, Vec<u32>)> = if grid.nc < 3 {
-            (0..n)
-                .collect::<Vec<_>>()
-                .par_chunks(CHUNK)
-                .map(|is| {
-                    let mut counts = Vec::with_capacity(is.len());
+            (0..chunks)
+                .into_par_iter()
+                .map(|c| {
+                    let mut counts = Vec::with_capacity(CHUNK);
                     let mut list = Vec::new();
-                    for &i in is {
+                    for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
                         let before = list.len();
-                        for j in 0..n {
-                            if j != i && crate::dot(&bx.delta(&pos[i], &pos[j]), &bx.delta(&pos[i], &pos[j])) < cut2(i, j) {
-                                list.push(j as u32);
-                            }
-                        }
+                        list.extend((i + 1..n).filter(|&j| close(i, j)).map(|j| j as u32));
                         counts.push((list.len() - before) as u32);
                     }
                     (counts, list)
@@ -205,49 +260,94 @@ impl<const D: usize> VerletList<D> {
         } else {
             let keys: Vec<u32> = pos.iter().map(|x| grid.cell_of(x)).collect();
             let (cell_start, items) = grid.counting_sort(&keys);
-            (0..n)
-                .collect::<Vec<_>>()
-                .par_chunks(CHUNK)
-                .map(|is| {
-                    let mut counts = Vec::with_capacity(is.len());
-                    let mut list = Vec::with_capacity(is.len() * 16);
-                    for &i in is {
+            (0..chunks)
+                .into_par_iter()
+                .map(|c| {
+                    let mut counts = Vec::with_capacity(CHUNK);
+                    let mut list = Vec::with_capacity(CHUNK * 8);
+                    let mut st = [0usize; 27];
+                    for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
                         let before = list.len();
-                        let xi = pos[i];
-                        for c in grid.stencil(&grid.coords(&xi)) {
-                            for &j in &items[cell_start[c] as usize..cell_start[c + 1] as usize] {
-                                let j = j as usize;
-                                if j == i {
-                                    continue;
-                                }
-                                let d = bx.delta(&xi, &pos[j]);
-                                if crate::dot(&d, &d) < cut2(i, j) {
-                                    list.push(j as u32);
+                        let m = grid.stencil(&grid.coords(&pos[i]), &mut st);
+                        for &cell in &st[..m] {
+                            for &j in &items[cell_start[cell] as usize..cell_start[cell + 1] as usize] {
+                                if j as usize > i && close(i, j as usize) {
+                                    list.push(j);
                                 }
                             }
                         }
+                        // Cell order is not index order: sort so the row is a pure function of
+                        // the pair set.
+                        list[before..].sort_unstable();
                         counts.push((list.len() - before) as u32);
                     }
                     (counts, list)
                 })
                 .collect()
         };
-        self.start.clear();
-        self.start.reserve(n + 1);
-        self.start.push(0);
-        self.nbr.clear();
+        self.hstart.clear();
+        self.hstart.reserve(n + 1);
+        self.hstart.push(0);
+        self.half.clear();
         let mut acc = 0u32;
         for (counts, list) in &rows {
             for &c in counts {
                 acc += c;
-                self.start.push(acc);
+                self.hstart.push(acc);
             }
-            self.nbr.extend_from_slice(list);
+            self.half.extend_from_slice(list);
         }
+        drop(rows);
+        self.half_first.clear();
+        for i in 0..n {
+            let len = (self.hstart[i + 1] - self.hstart[i]) as usize;
+            self.half_first.extend(std::iter::repeat_n(i as u32, len));
+        }
+        self.transpose(n);
         self.x_build.clear();
         self.x_build.extend_from_slice(pos);
         self.builds += 1;
         Ok(())
+    }
+
+    /// Full rows from the half rows: for each i, first the j < i (ascending), then the j > i.
+    fn transpose(&mut self, n: usize) {
+        let mut count = vec![0u32; n + 1];
+        for &j in &self.half {
+            count[j as usize + 1] += 1;
+        }
+        // fstart[i] = incoming(< i) + outgoing(< i)
+        self.fstart.clear();
+        self.fstart.resize(n + 1, 0);
+        for i in 0..n {
+            let out = self.hstart[i + 1] - self.hstart[i];
+            self.fstart[i + 1] = self.fstart[i] + count[i + 1] + out;
+        }
+        let total = self.fstart[n] as usize;
+        self.full.clear();
+        self.full.resize(total, 0);
+        self.full_pair.clear();
+        self.full_pair.resize(total, 0);
+        // Incoming entries fill from the row start in ascending i; outgoing follow them.
+        let mut fill: Vec<u32> = self.fstart[..n].to_vec();
+        for i in 0..n {
+            for p in self.hstart[i]..self.hstart[i + 1] {
+                let j = self.half[p as usize] as usize;
+                let at = fill[j] as usize;
+                self.full[at] = i as u32;
+                self.full_pair[at] = p | SECOND;
+                fill[j] += 1;
+            }
+        }
+        for i in 0..n {
+            let mut at = (self.fstart[i + 1] - (self.hstart[i + 1] - self.hstart[i])) as usize;
+            debug_assert_eq!(at as u32, fill[i]);
+            for p in self.hstart[i]..self.hstart[i + 1] {
+                self.full[at] = self.half[p as usize];
+                self.full_pair[at] = p;
+                at += 1;
+            }
+        }
     }
 
     /// Largest squared displacement since the last build.

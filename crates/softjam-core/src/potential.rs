@@ -13,6 +13,27 @@ pub trait PairPotential: Copy + Send + Sync {
         let r = r2.sqrt();
         (self.energy(r, d), -self.derivative(r, d) / r)
     }
+
+    /// Pair terms of many pairs at once: on entry `terms[k]` holds r², on return −U′(r)/r
+    /// (zero beyond contact); `inv_d[k]` = 1/D of the pair. Returns (Σ V_ij, contacts).
+    /// The default calls `energy_and_force_over_r`; a potential may override it with a
+    /// branch-free loop the compiler can vectorise.
+    fn batch(&self, terms: &mut [f64], inv_d: &[f64]) -> (f64, u64) {
+        let mut e = 0.0;
+        let mut c = 0;
+        for (t, &inv) in terms.iter_mut().zip(inv_d) {
+            let d = 1.0 / inv;
+            *t = if *t < d * d {
+                let (v, f) = self.energy_and_force_over_r(*t, d);
+                e += v;
+                c += 1;
+                f
+            } else {
+                0.0
+            };
+        }
+        (e, c)
+    }
 }
 
 /// V_ij(r) = (1 − r/D)² for r < D (units R_s = ζ = G = 1).
@@ -20,6 +41,37 @@ pub trait PairPotential: Copy + Send + Sync {
 pub struct Harmonic;
 
 impl PairPotential for Harmonic {
+    /// s = max(1 − r/D, 0), V = s², −U′/r = 2s/(D r): no branch, so the square roots and
+    /// divisions of neighbouring pairs go through the vector unit together. Energies are summed
+    /// in four lanes with a fixed pattern, so the result does not depend on threads.
+    fn batch(&self, terms: &mut [f64], inv_d: &[f64]) -> (f64, u64) {
+        const W: usize = 4;
+        let mut e = [0.0f64; W];
+        let mut c = [0u64; W];
+        let n = terms.len().min(inv_d.len());
+        let (head, tail) = terms[..n].split_at_mut(n - n % W);
+        for (t, inv) in head.chunks_exact_mut(W).zip(inv_d.chunks_exact(W)) {
+            for k in 0..W {
+                // r² = 0 (coincident centres) would divide by zero; their force is along a zero
+                // vector anyway.
+                let r = t[k].sqrt().max(1e-300);
+                let s = (1.0 - r * inv[k]).max(0.0);
+                e[k] += s * s;
+                c[k] += u64::from(s > 0.0);
+                t[k] = 2.0 * inv[k] * s / r;
+            }
+        }
+        for (k, t) in tail.iter_mut().enumerate() {
+            let inv = inv_d[n - n % W + k];
+            let r = t.sqrt().max(1e-300);
+            let s = (1.0 - r * inv).max(0.0);
+            e[k] += s * s;
+            c[k] += u64::from(s > 0.0);
+            *t = 2.0 * inv * s / r;
+        }
+        ((e[0] + e[1]) + (e[2] + e[3]), c.iter().sum())
+    }
+
     #[inline(always)]
     fn energy_and_force_over_r(&self, r2: f64, d: f64) -> (f64, f64) {
         let r = r2.sqrt();

@@ -31,7 +31,9 @@ fn force_is_minus_gradient<const D: usize>(n: usize, phi: f64) {
     let (pos, radii, bx) = random_config::<D>(n, phi, 11);
     let l = list(&pos, &radii, &bx, 0.3);
     let mut f = vec![[0.0; D]; n];
-    let sums = force_pass(&Harmonic, &pos, &radii, &l, &bx, &mut f);
+    let mut inv_d = Vec::new();
+    softjam_core::fields::pair_inverse_diameters(&radii, &l, &mut inv_d);
+    let sums = force_pass(&Harmonic, &pos, &l, &inv_d, &bx, &mut f, &mut Default::default());
     let e0 = energy_brute_force(&Harmonic, &pos, &radii, &bx);
     assert!((sums.energy - e0).abs() <= 1e-12 * e0, "energy {} vs brute force {}", sums.energy, e0);
     assert!(sums.contacts > n as u64, "configuration should overlap, got {} contacts", sums.contacts);

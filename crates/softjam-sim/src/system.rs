@@ -1,7 +1,7 @@
 //! The particle state in internal (cell-sorted) order and the two passes of an Euler step.
 
 use rayon::prelude::*;
-use softjam_core::fields::{force_pass, ForceSums, CHUNK};
+use softjam_core::fields::{force_pass, pair_inverse_diameters, ForceSums, PairScratch, CHUNK};
 use softjam_core::neighbour::cell_order;
 use softjam_core::rng::{normal_pair, Purpose};
 use softjam_core::{Frame, Harmonic, NeighbourError, PeriodicBox, Vector, VerletList};
@@ -18,6 +18,10 @@ pub struct System<const D: usize> {
     pub(crate) forces: Vec<Vector<D>>,
     pub(crate) list: VerletList<D>,
     pub(crate) sums: ForceSums,
+    /// Scratch for the per-pair terms of the force pass, kept to avoid allocating per step.
+    scratch: PairScratch<D>,
+    /// 1/D_ij per half-list pair, rebuilt with the list.
+    inv_d: Vec<f64>,
 }
 
 impl<const D: usize> System<D> {
@@ -35,6 +39,8 @@ impl<const D: usize> System<D> {
             forces: vec![[0.0; D]; n],
             list: VerletList::new(skin),
             sums: ForceSums::default(),
+            scratch: PairScratch::default(),
+            inv_d: Vec::new(),
         };
         s.rebuild()?;
         s.compute_forces();
@@ -57,6 +63,21 @@ impl<const D: usize> System<D> {
         &self.sums
     }
 
+    /// The neighbour list, in internal order.
+    pub fn list(&self) -> &VerletList<D> {
+        &self.list
+    }
+
+    /// Positions in internal order.
+    pub fn positions(&self) -> &[Vector<D>] {
+        &self.pos
+    }
+
+    /// Ordered pairs in the Verlet list.
+    pub fn pairs(&self) -> usize {
+        self.list.pairs()
+    }
+
     pub fn rebuilds(&self) -> u64 {
         self.list.builds()
     }
@@ -69,6 +90,8 @@ impl<const D: usize> System<D> {
             + per(self.radii.capacity(), 8)
             + per(self.ids.capacity(), 4)
             + per(self.forces.capacity(), 8 * D)
+            + self.scratch.bytes()
+            + self.inv_d.capacity() * 8
             + self.list.bytes()
     }
 
@@ -81,12 +104,14 @@ impl<const D: usize> System<D> {
         permute(&mut self.radii, &order);
         permute(&mut self.ids, &order);
         permute(&mut self.forces, &order);
-        self.list.build(&self.pos, &self.radii, &self.bx)
+        self.list.build(&self.pos, &self.radii, &self.bx)?;
+        pair_inverse_diameters(&self.radii, &self.list, &mut self.inv_d);
+        Ok(())
     }
 
     /// Forces on the current configuration; the system sums are kept.
     pub fn compute_forces(&mut self) -> ForceSums {
-        self.sums = force_pass(&Harmonic, &self.pos, &self.radii, &self.list, &self.bx, &mut self.forces);
+        self.sums = force_pass(&Harmonic, &self.pos, &self.list, &self.inv_d, &self.bx, &mut self.forces, &mut self.scratch);
         self.sums
     }
 

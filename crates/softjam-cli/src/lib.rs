@@ -1,0 +1,6 @@
+//! Shared pieces of the softjam binaries: argument overrides, progress, benchmarks.
+
+pub mod alloc;
+pub mod bench;
+pub mod progress;
+pub mod simulate;

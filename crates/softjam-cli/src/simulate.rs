@@ -1,0 +1,183 @@
+//! `softjam-sim run`: raw arguments → validated plan → run with outputs attached.
+
+use anyhow::{Context, Result};
+use clap::Args;
+use softjam_sim::config::Cap;
+use softjam_sim::init::{configuration, initial_system};
+use softjam_sim::{Diagnostics, InitKind, Observer, ObserverError, Plan, RunConfig, RunSummary, Schedule};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Command-line overrides of the run file; each replaces the key of the same name.
+#[derive(Args, Debug, Clone, Default)]
+pub struct Overrides {
+    /// Run file (TOML with `version = 1`); defaults apply to every key it leaves out.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Dimension, 2 or 3.
+    #[arg(long)]
+    pub dim: Option<u32>,
+    /// Number of particles (even).
+    #[arg(long)]
+    pub n: Option<u64>,
+    /// Packing fraction.
+    #[arg(long)]
+    pub phi: Option<f64>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Adaptive step parameter: Δt = a / v_max.
+    #[arg(long)]
+    pub a: Option<f64>,
+    /// Fixed Δt instead of the adaptive rule.
+    #[arg(long)]
+    pub dt: Option<f64>,
+    #[arg(long)]
+    pub t_end: Option<f64>,
+    /// Stop after this many steps.
+    #[arg(long)]
+    pub steps: Option<u64>,
+    /// Cap on the adaptive Δt, or `none` for the letter's literal rule.
+    #[arg(long)]
+    pub dt_max: Option<String>,
+    /// Verlet-list skin.
+    #[arg(long)]
+    pub skin: Option<f64>,
+    /// Start from a CSV table with columns x, y[, z], radius.
+    #[arg(long)]
+    pub init: Option<PathBuf>,
+    /// Box side for `--init` (otherwise derived from φ and the radii).
+    #[arg(long = "box")]
+    pub box_side: Option<f64>,
+    /// Worker threads (0 = all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+impl Overrides {
+    /// Reads the run file and applies the overrides; validation follows.
+    pub fn resolve(&self) -> Result<Plan> {
+        let mut c = match &self.config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config {}", p.display()))?;
+                RunConfig::from_toml(&text).with_context(|| format!("in config {}", p.display()))?
+            }
+            None => RunConfig::default(),
+        };
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f.clone() { c.$f = v; } )* };
+        }
+        set!(dim, n, phi, seed, a, t_end, skin, threads);
+        if let Some(dt) = self.dt {
+            c.dt = Some(dt);
+        }
+        if let Some(s) = self.steps {
+            c.steps = Some(s);
+        }
+        if let Some(m) = &self.dt_max {
+            c.dt_max = Cap::parse(m)?;
+        }
+        if let Some(p) = &self.init {
+            c.init.kind = InitKind::File;
+            c.init.path = Some(p.clone());
+        }
+        if let Some(b) = self.box_side {
+            c.init.box_side = Some(b);
+        }
+        Ok(c.validate()?)
+    }
+}
+
+/// Frame times: log-spaced per `[frames]` plus the listed times, within (0, t_end].
+pub fn frame_schedule(plan: &Plan) -> Schedule {
+    let f = &plan.config.frames;
+    let mut times = Schedule::log_spaced(f.t_min, plan.config.t_end, f.per_decade);
+    times.extend(&f.times);
+    Schedule::new(times)
+}
+
+/// Writes the diagnostics as CSV (the stand-in until the MCAP recorder exists).
+pub struct CsvDiagnostics<W: Write> {
+    out: csv::Writer<W>,
+}
+
+impl<W: Write> CsvDiagnostics<W> {
+    pub fn new(w: W) -> Result<Self> {
+        let mut out = csv::Writer::from_writer(w);
+        out.write_record(["step", "t", "dt", "V", "v_rms", "v_max", "dV_dt", "z", "rebuilds"])?;
+        Ok(Self { out })
+    }
+
+    pub fn finish(mut self) -> Result<()> {
+        self.out.flush()?;
+        Ok(())
+    }
+}
+
+impl<const D: usize, W: Write> Observer<D> for CsvDiagnostics<W> {
+    fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), ObserverError> {
+        self.out.write_record(&[
+            d.step.to_string(),
+            format!("{:e}", d.t),
+            format!("{:e}", d.dt),
+            format!("{:e}", d.energy),
+            format!("{:e}", d.v_rms),
+            format!("{:e}", d.v_max),
+            format!("{:e}", d.dv_dt),
+            format!("{:e}", d.z),
+            d.rebuilds.to_string(),
+        ])?;
+        Ok(())
+    }
+}
+
+pub struct Outcome {
+    pub summary: RunSummary,
+    pub n: usize,
+    pub wall_s: f64,
+}
+
+impl Outcome {
+    pub fn particle_steps_per_s(&self) -> f64 {
+        self.n as f64 * self.summary.steps as f64 / self.wall_s
+    }
+}
+
+/// Builds the initial state (every input error surfaces here, before `out` is created), then runs.
+pub fn run_plan(plan: &Plan, out: Option<&Path>, quiet: bool, stop: Arc<AtomicBool>) -> Result<Outcome> {
+    match plan.dim {
+        2 => run_dim::<2>(plan, out, quiet, stop),
+        3 => run_dim::<3>(plan, out, quiet, stop),
+        d => anyhow::bail!("dimension {d} is not 2 or 3"),
+    }
+}
+
+fn run_dim<const D: usize>(plan: &Plan, out: Option<&Path>, quiet: bool, stop: Arc<AtomicBool>) -> Result<Outcome> {
+    let conf = configuration::<D>(plan)?;
+    let mut sys = initial_system(plan, &conf)?;
+    let schedule = frame_schedule(plan);
+    let mut progress = crate::progress::Progress::new(plan.config.t_end, quiet);
+    let mut csv = match out {
+        Some(p) => {
+            let f = std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?;
+            Some(CsvDiagnostics::new(std::io::BufWriter::new(f))?)
+        }
+        None => None,
+    };
+    let start = Instant::now();
+    let summary = {
+        let mut obs: Vec<&mut dyn Observer<D>> = vec![&mut progress];
+        if let Some(c) = csv.as_mut() {
+            obs.push(c);
+        }
+        softjam_sim::run(plan, &mut sys, &schedule, &mut obs, &stop)
+    };
+    let wall_s = start.elapsed().as_secs_f64();
+    progress.finish();
+    if let Some(c) = csv {
+        c.finish().context("cannot finish the diagnostics file")?;
+    }
+    Ok(Outcome { summary: summary?, n: sys.len(), wall_s })
+}
