@@ -51,6 +51,8 @@ pub struct BenchRow {
     pub rebuilds_in_window: u64,
     pub e_per_particle_end: f64,
     pub peak_bytes_per_particle: f64,
+    /// Heap held by the state between steps (positions, forces, lists, scratch).
+    pub state_bytes_per_particle: f64,
 }
 
 const DT: f64 = 0.05;
@@ -107,6 +109,7 @@ fn one<const D: usize>(args: &BenchArgs, protocol: &str, n: usize, phi: f64, thr
             rebuilds_in_window: rebuilds,
             e_per_particle_end: e,
             peak_bytes_per_particle: peak as f64 / n as f64,
+            state_bytes_per_particle: sys.bytes() as f64 / n as f64,
         })
     })
 }
@@ -115,8 +118,8 @@ pub fn main(args: &BenchArgs) -> Result<()> {
     let mut rows = Vec::new();
     if !args.json {
         println!(
-            "{:<8} {:>2} {:>8} {:>5} {:>7} {:>14} {:>9} {:>22} {:>10}",
-            "protocol", "d", "N", "phi", "threads", "part-steps/s", "rebuilds", "E/N after warm+steps", "bytes/N"
+            "{:<8} {:>2} {:>8} {:>5} {:>7} {:>14} {:>9} {:>22} {:>11} {:>12}",
+            "protocol", "d", "N", "phi", "threads", "part-steps/s", "rebuilds", "E/N after warm+steps", "peak B/N", "state B/N"
         );
     }
     for protocol in &args.protocol {
@@ -131,8 +134,8 @@ pub fn main(args: &BenchArgs) -> Result<()> {
                     println!("{}", serde_json::to_string(&r)?);
                 } else {
                     println!(
-                        "{:<8} {:>2} {:>8} {:>5} {:>7} {:>14.3e} {:>9} {:>22.15e} {:>10.1}",
-                        r.protocol, r.d, r.n, r.phi, r.threads, r.particle_steps_per_s, r.rebuilds_in_window, r.e_per_particle_end, r.peak_bytes_per_particle
+                        "{:<8} {:>2} {:>8} {:>5} {:>7} {:>14.3e} {:>9} {:>22.15e} {:>11.1} {:>12.1}",
+                        r.protocol, r.d, r.n, r.phi, r.threads, r.particle_steps_per_s, r.rebuilds_in_window, r.e_per_particle_end, r.peak_bytes_per_particle, r.state_bytes_per_particle
                     );
                 }
                 rows.push(r);

@@ -24,7 +24,7 @@ pub struct ForceSums {
 /// 1/D_ij for every pair of the half list, in pair-id order; recomputed after each list build
 /// so the force pass needs no division by D.
 pub fn pair_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D>, out: &mut Vec<f64>) {
-    out.resize(list.half_pairs(), 0.0);
+    crate::fill_exact(out, list.half_pairs(), 0.0);
     let n = radii.len();
     for_each_chunk_of_pairs(list, n, out, |c, piece| {
         let mut k = 0;
@@ -92,8 +92,8 @@ pub fn force_pass<const D: usize, P: PairPotential>(
 ) -> ForceSums {
     let n = pos.len();
     let m = list.half_pairs();
-    scratch.terms.resize(m, 0.0);
-    scratch.vectors.resize(m, [0.0; D]);
+    crate::fill_exact(&mut scratch.terms, m, 0.0);
+    crate::fill_exact(&mut scratch.vectors, m, [0.0; D]);
     let terms = split_by_chunk(list, n, &mut scratch.terms);
     let vectors = split_by_chunk(list, n, &mut scratch.vectors);
     let pair_sums: Vec<(f64, u64)> = terms
@@ -168,7 +168,7 @@ pub fn particle_energies<const D: usize, P: PairPotential>(
         .into_par_iter()
         .map(|i| {
             let mut e = 0.0;
-            for &j in list.neighbours(i) {
+            for j in list.neighbours(i) {
                 let d = bx.delta(&pos[i], &pos[j as usize]);
                 e += pot.energy(crate::dot(&d, &d).sqrt(), radii[i] + radii[j as usize]);
             }
@@ -190,7 +190,7 @@ pub fn energy_rates<const D: usize, P: PairPotential>(
         .into_par_iter()
         .map(|i| {
             let mut s = 0.0;
-            for &j in list.neighbours(i) {
+            for j in list.neighbours(i) {
                 let j = j as usize;
                 let d = bx.delta(&pos[i], &pos[j]);
                 let r = crate::dot(&d, &d).sqrt();

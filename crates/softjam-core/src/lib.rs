@@ -26,3 +26,22 @@ pub fn dot<const D: usize>(a: &Vector<D>, b: &Vector<D>) -> f64 {
     }
     s
 }
+
+/// Empties `v` and makes its capacity exactly `len` unless it is already within 25 % above:
+/// lists shrink a lot after the first steps from a random start, and amortised growth would
+/// otherwise keep up to twice the memory they need.
+pub fn reset_exact<T>(v: &mut Vec<T>, len: usize) {
+    v.clear();
+    if v.capacity() < len || v.capacity() > len + len / 4 + 64 {
+        *v = Vec::with_capacity(len);
+    }
+}
+
+/// `v` resized to `len` copies of `x` with the capacity rule of [`reset_exact`].
+pub fn fill_exact<T: Clone>(v: &mut Vec<T>, len: usize, x: T) {
+    if v.len() == len && v.capacity() <= len + len / 4 + 64 {
+        return;
+    }
+    reset_exact(v, len);
+    v.resize(len, x);
+}

@@ -36,13 +36,27 @@ pub fn cell_order<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut:
 /// than 3 cells fall back to an all-pairs search.
 struct Grid<const D: usize> {
     nc: usize,
-    width: f64,
+    inv_width: f64,
+    forward: Vec<[isize; D]>,
 }
 
 impl<const D: usize> Grid<D> {
     fn new(bx: &PeriodicBox<D>, r_cut: f64) -> Self {
         let nc = ((bx.side() / r_cut).floor() as usize).max(1);
-        Self { nc, width: bx.side() / nc as f64 }
+        let forward = (0..3usize.pow(D as u32))
+            .map(|s| {
+                let mut o = [0isize; D];
+                let mut r = s;
+                for x in o.iter_mut() {
+                    *x = (r % 3) as isize - 1;
+                    r /= 3;
+                }
+                o
+            })
+            .filter(|o| o.iter().rev().find(|&&x| x != 0).is_some_and(|&x| x > 0))
+            .collect();
+        let width = bx.side() / nc as f64;
+        Self { nc, inv_width: 1.0 / width, forward }
     }
 
     fn cells(&self) -> usize {
@@ -52,7 +66,7 @@ impl<const D: usize> Grid<D> {
     fn coords(&self, x: &Vector<D>) -> [usize; D] {
         let mut c = [0; D];
         for k in 0..D {
-            c[k] = ((x[k] / self.width) as usize).min(self.nc - 1);
+            c[k] = ((x[k] * self.inv_width) as usize).min(self.nc - 1);
         }
         c
     }
@@ -87,28 +101,33 @@ impl<const D: usize> Grid<D> {
         (start, items)
     }
 
-    /// The 3^d neighbouring cells of c (c included), in a fixed order, written into `out`;
-    /// returns how many were written.
+    /// The (3^d − 1)/2 "forward" neighbour cells of c (offsets whose last non-zero component is
+    /// +1), in a fixed order, written into `out`; returns how many. With at least 3 cells per
+    /// side every unordered pair of adjacent cells appears exactly once. Wraps with compares:
+    /// an integer modulo here would cost more than the distance checks.
     #[inline]
-    fn stencil(&self, c: &[usize; D], out: &mut [usize; 27]) -> usize {
-        let m = 3usize.pow(D as u32);
-        for (s, slot) in out.iter_mut().enumerate().take(m) {
+    fn forward_stencil(&self, c: &[usize; D], out: &mut [usize; 13]) -> usize {
+        for (slot, o) in out.iter_mut().zip(&self.forward) {
             let mut cc = [0; D];
-            let mut r = s;
             for k in 0..D {
-                let o = r % 3;
-                r /= 3;
-                cc[k] = (c[k] + self.nc + o - 1) % self.nc;
+                let mut x = c[k] as isize + o[k];
+                if x < 0 {
+                    x += self.nc as isize;
+                } else if x >= self.nc as isize {
+                    x -= self.nc as isize;
+                }
+                cc[k] = x as usize;
             }
             *slot = self.index(&cc);
         }
-        m
+        self.forward.len()
     }
 }
 
 /// A Verlet list kept twice, in compressed rows:
-/// - the half list: pairs (i, j) with j > i, `half[hstart[i]..hstart[i+1]]`; a pair's position
-///   there is its pair id. Pair terms (the square root and the divisions) are computed once per
+/// - the half list: each unordered pair once, under one of its particles (the later one inside
+///   a cell, the one in the backward cell across cells): `half[hstart[i]..hstart[i+1]]`; a
+///   pair's position there is its pair id. Pair terms (the square root and the divisions) are computed once per
 ///   pair in this order.
 /// - the full list: every neighbour j of i with the id of the pair, `full[fstart[i]..]`, used to
 ///   gather pair terms into per-particle sums without write conflicts, in a fixed order.
@@ -119,7 +138,6 @@ pub struct VerletList<const D: usize> {
     half: Vec<u32>,
     half_first: Vec<u32>,
     fstart: Vec<u32>,
-    full: Vec<u32>,
     full_pair: Vec<u32>,
     x_build: Vec<Vector<D>>,
     builds: u64,
@@ -154,7 +172,7 @@ impl<const D: usize> VerletList<D> {
 
     /// Ordered pairs (twice the number of unordered pairs).
     pub fn pairs(&self) -> usize {
-        self.full.len()
+        self.full_pair.len()
     }
 
     /// Unordered pairs: the length of the half list.
@@ -162,10 +180,17 @@ impl<const D: usize> VerletList<D> {
         self.half.len()
     }
 
-    /// Every neighbour of i.
+    /// Every neighbour of i (derived from the signed pair ids, so it is not stored twice).
     #[inline(always)]
-    pub fn neighbours(&self, i: usize) -> &[u32] {
-        &self.full[self.fstart[i] as usize..self.fstart[i + 1] as usize]
+    pub fn neighbours(&self, i: usize) -> impl Iterator<Item = u32> + '_ {
+        self.signed_pairs(i).iter().map(|&p| {
+            let q = (p & !SECOND) as usize;
+            if p & SECOND != 0 {
+                self.half_first[q]
+            } else {
+                self.half[q]
+            }
+        })
     }
 
     /// Pair ids of i's full row, with [`SECOND`] set where i is the second particle of the pair.
@@ -186,7 +211,7 @@ impl<const D: usize> VerletList<D> {
         &self.half
     }
 
-    /// The neighbours j > i; pair ids are `half_offset(i)` onwards.
+    /// The neighbours whose pair i holds; pair ids are `half_offset(i)` onwards.
     #[inline(always)]
     pub fn half_neighbours(&self, i: usize) -> &[u32] {
         &self.half[self.hstart[i] as usize..self.hstart[i + 1] as usize]
@@ -200,7 +225,7 @@ impl<const D: usize> VerletList<D> {
 
     /// Heap bytes held by the list.
     pub fn bytes(&self) -> usize {
-        4 * (self.hstart.capacity() + self.half.capacity() + self.half_first.capacity() + self.fstart.capacity() + self.full.capacity() + self.full_pair.capacity())
+        4 * (self.hstart.capacity() + self.half.capacity() + self.half_first.capacity() + self.fstart.capacity() + self.full_pair.capacity())
             + self.x_build.capacity() * 8 * D
     }
 
@@ -260,35 +285,37 @@ impl<const D: usize> VerletList<D> {
         } else {
             let keys: Vec<u32> = pos.iter().map(|x| grid.cell_of(x)).collect();
             let (cell_start, items) = grid.counting_sort(&keys);
+            // Where each particle sits in its cell's item list: pairs inside a cell go to the
+            // earlier item, pairs with a forward cell to the particle of this cell.
+            let mut slot = vec![0u32; n];
+            for (k, &i) in items.iter().enumerate() {
+                slot[i as usize] = k as u32;
+            }
             (0..chunks)
                 .into_par_iter()
                 .map(|c| {
                     let mut counts = Vec::with_capacity(CHUNK);
-                    let mut list = Vec::with_capacity(CHUNK * 8);
-                    let mut st = [0usize; 27];
+                    let mut list = Vec::with_capacity(CHUNK * 3);
+                    let mut st = [0usize; 13];
                     for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
                         let before = list.len();
-                        let m = grid.stencil(&grid.coords(&pos[i]), &mut st);
+                        let cell = keys[i] as usize;
+                        let own = &items[slot[i] as usize + 1..cell_start[cell + 1] as usize];
+                        list.extend(own.iter().copied().filter(|&j| close(i, j as usize)));
+                        let m = grid.forward_stencil(&grid.coords(&pos[i]), &mut st);
                         for &cell in &st[..m] {
-                            for &j in &items[cell_start[cell] as usize..cell_start[cell + 1] as usize] {
-                                if j as usize > i && close(i, j as usize) {
-                                    list.push(j);
-                                }
-                            }
+                            let other = &items[cell_start[cell] as usize..cell_start[cell + 1] as usize];
+                            list.extend(other.iter().copied().filter(|&j| close(i, j as usize)));
                         }
-                        // Cell order is not index order: sort so the row is a pure function of
-                        // the pair set.
-                        list[before..].sort_unstable();
                         counts.push((list.len() - before) as u32);
                     }
                     (counts, list)
                 })
                 .collect()
         };
-        self.hstart.clear();
-        self.hstart.reserve(n + 1);
+        crate::reset_exact(&mut self.hstart, n + 1);
         self.hstart.push(0);
-        self.half.clear();
+        crate::reset_exact(&mut self.half, rows.iter().map(|r| r.1.len()).sum());
         let mut acc = 0u32;
         for (counts, list) in &rows {
             for &c in counts {
@@ -298,35 +325,34 @@ impl<const D: usize> VerletList<D> {
             self.half.extend_from_slice(list);
         }
         drop(rows);
-        self.half_first.clear();
+        crate::reset_exact(&mut self.half_first, self.half.len());
         for i in 0..n {
             let len = (self.hstart[i + 1] - self.hstart[i]) as usize;
             self.half_first.extend(std::iter::repeat_n(i as u32, len));
         }
         self.transpose(n);
-        self.x_build.clear();
+        crate::reset_exact(&mut self.x_build, n);
         self.x_build.extend_from_slice(pos);
         self.builds += 1;
         Ok(())
     }
 
-    /// Full rows from the half rows: for each i, first the j < i (ascending), then the j > i.
+    /// Full rows from the half rows: for each i, first the pairs held by other particles (in
+    /// the order of those particles), then its own.
     fn transpose(&mut self, n: usize) {
         let mut count = vec![0u32; n + 1];
         for &j in &self.half {
             count[j as usize + 1] += 1;
         }
         // fstart[i] = incoming(< i) + outgoing(< i)
-        self.fstart.clear();
+        crate::reset_exact(&mut self.fstart, n + 1);
         self.fstart.resize(n + 1, 0);
         for i in 0..n {
             let out = self.hstart[i + 1] - self.hstart[i];
             self.fstart[i + 1] = self.fstart[i] + count[i + 1] + out;
         }
         let total = self.fstart[n] as usize;
-        self.full.clear();
-        self.full.resize(total, 0);
-        self.full_pair.clear();
+        crate::reset_exact(&mut self.full_pair, total);
         self.full_pair.resize(total, 0);
         // Incoming entries fill from the row start in ascending i; outgoing follow them.
         let mut fill: Vec<u32> = self.fstart[..n].to_vec();
@@ -334,7 +360,6 @@ impl<const D: usize> VerletList<D> {
             for p in self.hstart[i]..self.hstart[i + 1] {
                 let j = self.half[p as usize] as usize;
                 let at = fill[j] as usize;
-                self.full[at] = i as u32;
                 self.full_pair[at] = p | SECOND;
                 fill[j] += 1;
             }
@@ -343,7 +368,6 @@ impl<const D: usize> VerletList<D> {
             let mut at = (self.fstart[i + 1] - (self.hstart[i + 1] - self.hstart[i])) as usize;
             debug_assert_eq!(at as u32, fill[i]);
             for p in self.hstart[i]..self.hstart[i + 1] {
-                self.full[at] = self.half[p as usize];
                 self.full_pair[at] = p;
                 at += 1;
             }

@@ -70,7 +70,7 @@ fn force_is_minus_gradient_3d() {
 fn sorted_rows<const D: usize>(l: &VerletList<D>) -> Vec<Vec<u32>> {
     (0..l.len())
         .map(|i| {
-            let mut r = l.neighbours(i).to_vec();
+            let mut r: Vec<u32> = l.neighbours(i).collect();
             r.sort_unstable();
             r
         })
