@@ -60,7 +60,7 @@ pub enum InitKind {
 
 /// `[init]`: how the t = 0 configuration is made.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct InitConfig {
     pub kind: InitKind,
     /// thermal-swell: packing fraction of the equilibration.
@@ -86,7 +86,7 @@ impl Default for InitConfig {
 
 /// `[frames]`: when particle frames are taken.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct FramesConfig {
     pub per_decade: u32,
     pub t_min: f64,
@@ -256,6 +256,14 @@ mod tests {
         let back = RunConfig::from_toml(&c.to_toml()).expect("own output parses");
         assert_eq!(back, c);
         assert!(c.validate().is_ok());
+    }
+
+    #[test]
+    fn sections_take_defaults_for_missing_keys() {
+        let c = RunConfig::from_toml("version = 1\n[init]\nkind = \"thermal-swell\"\n[frames]\nper_decade = 2\n").expect("parses");
+        assert_eq!(c.init.phi0, 0.5);
+        assert_eq!(c.frames.t_min, 1.0);
+        assert!(RunConfig::from_toml("[init]\nknd = 1").is_err());
     }
 
     #[test]

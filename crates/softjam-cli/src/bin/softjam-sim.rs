@@ -1,6 +1,7 @@
 //! `softjam-sim`: run the model, or benchmark it.
 
 use anyhow::Result;
+use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use softjam_cli::simulate::{run_plan, Overrides};
 use std::path::PathBuf;
@@ -20,6 +21,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Cmd {
     /// Run a simulation and record it.
+    #[command(allow_negative_numbers = true)]
     Run {
         #[command(flatten)]
         over: Overrides,
@@ -34,7 +36,17 @@ enum Cmd {
     Bench(softjam_cli::bench::BenchArgs),
 }
 
-fn main() -> Result<()> {
+fn main() -> ExitCode {
+    match real_main() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("softjam-sim: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn real_main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
         Cmd::Run { over, out, quiet } => {
