@@ -95,6 +95,11 @@ pub fn frame_schedule(plan: &Plan) -> Schedule {
     let f = &plan.config.frames;
     let mut times = Schedule::log_spaced(f.t_min, plan.config.t_end, f.per_decade);
     times.extend(&f.times);
+    for w in &f.windows {
+        // Multiples of `every` from the start, computed from the index so they do not drift.
+        let k = ((w.end - w.start) / w.every + 1e-9).floor() as u64;
+        times.extend((0..=k).map(|i| w.start + i as f64 * w.every));
+    }
     Schedule::new(times)
 }
 
@@ -172,7 +177,7 @@ fn run_dim<const D: usize>(plan: &Plan, out: Option<&Path>, quiet: bool, stop: A
         if let Some(c) = csv.as_mut() {
             obs.push(c);
         }
-        softjam_sim::run(plan, &mut sys, &schedule, &mut obs, &stop)
+        softjam_sim::run(plan, &mut sys, &schedule, &mut obs, &stop, softjam_sim::run::Start::default())
     };
     let wall_s = start.elapsed().as_secs_f64();
     progress.finish();

@@ -157,6 +157,11 @@ impl<const D: usize> VerletList<D> {
         self.builds
     }
 
+    /// Restores the build count of a checkpoint.
+    pub fn set_builds(&mut self, builds: u64) {
+        self.builds = builds;
+    }
+
     /// Positions at the last build (for the half-skin displacement criterion).
     pub fn build_positions(&self) -> &[Vector<D>] {
         &self.x_build

@@ -91,11 +91,53 @@ pub struct FramesConfig {
     pub per_decade: u32,
     pub t_min: f64,
     pub times: Vec<f64>,
+    /// Dense windows, e.g. for the aging MSD: `[{ start = 100, end = 200, every = 1 }]`.
+    pub windows: Vec<Window>,
 }
 
 impl Default for FramesConfig {
     fn default() -> Self {
-        Self { per_decade: 4, t_min: 1.0, times: Vec::new() }
+        Self { per_decade: 4, t_min: 1.0, times: Vec::new(), windows: Vec::new() }
+    }
+}
+
+/// A window of dense frames: every `every` in simulated time from `start` to `end`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Window {
+    pub start: f64,
+    pub end: f64,
+    pub every: f64,
+}
+
+/// `[record]`: how the recording is written.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// Chunk compression: `zstd`, `lz4` or `none`.
+    pub compression: String,
+    /// Uncompressed bytes per chunk.
+    pub chunk_size: u64,
+    /// A chunk is closed (and so safe on disk) at least this often, in seconds of wall time.
+    pub flush_seconds: f64,
+    /// Diagnostics every this many steps (and on the last one).
+    pub diagnostics_every: u64,
+    /// Velocities in frames as `f64` or `f32`.
+    pub velocities: String,
+    /// A checkpoint every this many steps (0: only when interrupted).
+    pub checkpoint_every_steps: u64,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        Self {
+            compression: "zstd".into(),
+            chunk_size: 4 << 20,
+            flush_seconds: 2.0,
+            diagnostics_every: 1,
+            velocities: "f64".into(),
+            checkpoint_every_steps: 10_000,
+        }
     }
 }
 
@@ -121,6 +163,7 @@ pub struct RunConfig {
     pub threads: usize,
     pub init: InitConfig,
     pub frames: FramesConfig,
+    pub record: RecordConfig,
 }
 
 impl Default for RunConfig {
@@ -140,6 +183,7 @@ impl Default for RunConfig {
             threads: 0,
             init: InitConfig::default(),
             frames: FramesConfig::default(),
+            record: RecordConfig::default(),
         }
     }
 }
@@ -240,6 +284,30 @@ impl RunConfig {
         }
         if let Some(t) = f.times.iter().find(|t| !(t.is_finite() && **t >= 0.0 && **t <= self.t_end)) {
             return Err(invalid("frames.times", t, format!("each time must be in [0, t_end = {}]", self.t_end)));
+        }
+        for w in &f.windows {
+            if !(w.start >= 0.0 && w.end >= w.start && w.end <= self.t_end && w.every > 0.0 && w.every.is_finite()) {
+                return Err(invalid("frames.windows", format!("{{ start = {}, end = {}, every = {} }}", w.start, w.end, w.every), format!("need 0 ≤ start ≤ end ≤ t_end = {} and every > 0", self.t_end)));
+            }
+            if (w.end - w.start) / w.every > 1e7 {
+                return Err(invalid("frames.windows", w.every, "at most 10^7 frames per window"));
+            }
+        }
+        let r = &self.record;
+        if !matches!(r.compression.as_str(), "zstd" | "lz4" | "none") {
+            return Err(invalid("record.compression", &r.compression, "one of `zstd`, `lz4`, `none`"));
+        }
+        if !matches!(r.velocities.as_str(), "f64" | "f32") {
+            return Err(invalid("record.velocities", &r.velocities, "`f64` or `f32`"));
+        }
+        if r.chunk_size < 1024 || r.chunk_size > 1 << 31 {
+            return Err(invalid("record.chunk_size", r.chunk_size, "in [1024, 2^31] bytes"));
+        }
+        if !(r.flush_seconds > 0.0 && r.flush_seconds.is_finite()) {
+            return Err(invalid("record.flush_seconds", r.flush_seconds, "must be positive and finite"));
+        }
+        if r.diagnostics_every == 0 {
+            return Err(invalid("record.diagnostics_every", 0, "must be at least 1"));
         }
         let n = self.n as usize;
         Ok(Plan { dim, n, time_step, config: self })

@@ -3,38 +3,9 @@
 use crate::config::{Plan, TimeStep};
 use crate::schedule::Schedule;
 use crate::system::System;
-use softjam_core::Frame;
+pub use softjam_core::{Diagnostics, Observer, ObserverError};
+use softjam_core::Checkpoint;
 use std::sync::atomic::{AtomicBool, Ordering};
-
-/// Per-step diagnostics of the configuration at time t.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct Diagnostics {
-    pub step: u64,
-    pub t: f64,
-    /// The step taken from t to the next row (0 on the last row).
-    pub dt: f64,
-    /// Energy per particle V = (1/N) Σ_i V_i.
-    pub energy: f64,
-    pub v_rms: f64,
-    pub v_max: f64,
-    /// (V(t) − V(t_prev)) / (t − t_prev): the measured rate, to be compared with −v_rms²
-    /// (NaN on the first row).
-    pub dv_dt: f64,
-    /// Mean contact number z = 2 · (contacts) / N.
-    pub z: f64,
-    /// Neighbour-list builds so far.
-    pub rebuilds: u64,
-}
-
-pub type ObserverError = Box<dyn std::error::Error + Send + Sync>;
-
-/// Where diagnostics and frames go (a recorder, a live viewer, a progress bar).
-pub trait Observer<const D: usize> {
-    fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), ObserverError>;
-    fn frame(&mut self, _f: &Frame<D>) -> Result<(), ObserverError> {
-        Ok(())
-    }
-}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum StopReason {
@@ -72,20 +43,51 @@ pub enum SimError {
     Neighbour(#[from] softjam_core::NeighbourError),
 }
 
-/// Runs the plan from `sys` at (step, t) until t_end, the step limit, rest or `stop`.
+/// Where a run starts: t = 0, or a checkpoint's (step, t) when resuming.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Start {
+    pub step: u64,
+    pub t: f64,
+    /// (t, V) of the step before, for dV/dt on the first row.
+    pub previous: Option<(f64, f64)>,
+}
+
+impl Start {
+    pub fn from_checkpoint<const D: usize>(c: &Checkpoint<D>) -> Self {
+        Self { step: c.step, t: c.t, previous: c.previous }
+    }
+}
+
+/// Runs the plan from `sys` at `start` until t_end, the step limit, rest or `stop`.
+/// Checkpoints go to the observers every `record.checkpoint_every_steps` steps (never at the
+/// start step itself, which a resumed recording already holds) and when `stop` is seen.
 pub fn run<const D: usize>(
     plan: &Plan,
     sys: &mut System<D>,
     frames: &Schedule,
     observers: &mut [&mut dyn Observer<D>],
     stop: &AtomicBool,
+    start: Start,
 ) -> Result<RunSummary, SimError> {
     let c = &plan.config;
     let n = sys.len() as f64;
-    let mut step = 0u64;
-    let mut t = 0.0f64;
-    let mut prev: Option<(f64, f64)> = None;
+    let every = c.record.checkpoint_every_steps;
+    let diag_every = c.record.diagnostics_every.max(1);
+    let mut step = start.step;
+    let mut t = start.t;
+    let mut prev = start.previous;
     loop {
+        let interrupted = stop.load(Ordering::Relaxed);
+        if interrupted || (every > 0 && step % every == 0 && step != start.step) {
+            let cp = sys.checkpoint(step, t, prev);
+            for o in observers.iter_mut() {
+                o.checkpoint(&cp).map_err(SimError::Observer)?;
+            }
+        }
+        if interrupted {
+            let last = Diagnostics { step, t, ..Diagnostics::default() };
+            return Ok(RunSummary { steps: step, t, reason: StopReason::Interrupted, last });
+        }
         let s = sys.compute_forces();
         let v_max = s.force2_max.sqrt();
         let energy = s.energy / n;
@@ -95,8 +97,6 @@ pub fn run<const D: usize>(
             Some(StopReason::ReachedStepLimit)
         } else if v_max == 0.0 {
             Some(StopReason::AtRest)
-        } else if stop.load(Ordering::Relaxed) {
-            Some(StopReason::Interrupted)
         } else {
             None
         };
@@ -124,8 +124,10 @@ pub fn run<const D: usize>(
             z: s.contacts as f64 / n, // `contacts` counts each contact twice
             rebuilds: sys.rebuilds(),
         };
-        for o in observers.iter_mut() {
-            o.diagnostics(&d).map_err(SimError::Observer)?;
+        if step % diag_every == 0 || reason.is_some() {
+            for o in observers.iter_mut() {
+                o.diagnostics(&d).map_err(SimError::Observer)?;
+            }
         }
         if frames.contains(t) {
             let f = sys.frame(step, t);

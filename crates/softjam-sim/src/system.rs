@@ -4,7 +4,7 @@ use rayon::prelude::*;
 use softjam_core::fields::{force_pass, pair_inverse_diameters, ForceSums, PairScratch, CHUNK};
 use softjam_core::neighbour::cell_order;
 use softjam_core::rng::{normal_pair, Purpose};
-use softjam_core::{Frame, Harmonic, NeighbourError, PeriodicBox, Vector, VerletList};
+use softjam_core::{Checkpoint, Frame, Harmonic, NeighbourError, PeriodicBox, Vector, VerletList};
 
 /// Particles, their forces and the neighbour list. Arrays are kept in cell order (re-sorted
 /// at every list rebuild) for locality; `ids` maps back to the stable particle identity.
@@ -177,6 +177,48 @@ impl<const D: usize> System<D> {
             f.velocities[id] = self.forces[i];
         }
         f
+    }
+
+    /// The state at the top of a step, enough to resume bit for bit.
+    pub fn checkpoint(&self, step: u64, t: f64, previous: Option<(f64, f64)>) -> Checkpoint<D> {
+        Checkpoint {
+            step,
+            t,
+            box_side: self.bx.side(),
+            skin: self.list.skin(),
+            ids: self.ids.clone(),
+            radii: self.radii.clone(),
+            positions: self.pos.clone(),
+            images: self.img.clone(),
+            build_positions: self.list.build_positions().to_vec(),
+            builds: self.list.builds(),
+            previous,
+        }
+    }
+
+    /// The system of a checkpoint: same internal order, and the neighbour list rebuilt from the
+    /// positions of its last build, so it is the list the uninterrupted run had.
+    pub fn restore(c: &Checkpoint<D>) -> Result<Self, NeighbourError> {
+        let bx = PeriodicBox::<D>::new(c.box_side);
+        let n = c.ids.len();
+        let mut list = VerletList::new(c.skin);
+        list.build(&c.build_positions, &c.radii, &bx)?;
+        list.set_builds(c.builds);
+        let mut s = Self {
+            bx,
+            pos: c.positions.clone(),
+            img: c.images.clone(),
+            radii: c.radii.clone(),
+            ids: c.ids.clone(),
+            forces: vec![[0.0; D]; n],
+            list,
+            sums: ForceSums::default(),
+            scratch: PairScratch::default(),
+            inv_d: Vec::new(),
+        };
+        pair_inverse_diameters(&s.radii, &s.list, &mut s.inv_d);
+        s.compute_forces();
+        Ok(s)
     }
 
     /// Scales every radius by `factor` (the thermal-swell protocol) and rebuilds.

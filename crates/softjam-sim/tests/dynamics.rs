@@ -28,7 +28,7 @@ fn run_config(c: RunConfig, frames: &Schedule) -> (Keep, softjam_sim::RunSummary
     let conf = configuration::<2>(&plan).expect("configuration");
     let mut sys = initial_system(&plan, &conf).expect("system");
     let mut keep = Keep::default();
-    let s = run(&plan, &mut sys, frames, &mut [&mut keep], &AtomicBool::new(false)).expect("run");
+    let s = run(&plan, &mut sys, frames, &mut [&mut keep], &AtomicBool::new(false), Default::default()).expect("run");
     (keep, s)
 }
 

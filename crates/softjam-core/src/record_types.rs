@@ -1,0 +1,57 @@
+//! Application types that leave the simulator: per-step diagnostics and checkpoints.
+
+use crate::Vector;
+
+/// Per-step diagnostics of the configuration at time t.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Diagnostics {
+    pub step: u64,
+    pub t: f64,
+    /// The step taken from t to the next row (0 on the last row).
+    pub dt: f64,
+    /// Energy per particle V = (1/N) Σ_i V_i.
+    pub energy: f64,
+    pub v_rms: f64,
+    pub v_max: f64,
+    /// (V(t) − V(t_prev)) / (t − t_prev): the measured rate, to be compared with −v_rms²
+    /// (NaN on the first row).
+    pub dv_dt: f64,
+    /// Mean contact number z = 2 · (contacts) / N.
+    pub z: f64,
+    /// Neighbour-list builds so far.
+    pub rebuilds: u64,
+}
+
+/// The complete state needed to resume a run bit for bit. Arrays are in the simulator's
+/// internal (cell-sorted) order, on which the neighbour list and the summation order depend.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Checkpoint<const D: usize> {
+    pub step: u64,
+    pub t: f64,
+    pub box_side: f64,
+    pub skin: f64,
+    pub ids: Vec<u32>,
+    pub radii: Vec<f64>,
+    pub positions: Vec<Vector<D>>,
+    pub images: Vec<[i32; D]>,
+    /// Positions at the last neighbour-list build; the list is rebuilt from them on resume.
+    pub build_positions: Vec<Vector<D>>,
+    pub builds: u64,
+    /// The previous diagnostics row's (t, V), for dV/dt on the first resumed row.
+    pub previous: Option<(f64, f64)>,
+}
+
+pub type ObserverError = Box<dyn std::error::Error + Send + Sync>;
+
+/// Where diagnostics and frames go (a recorder, a live viewer, a progress bar).
+pub trait Observer<const D: usize> {
+    fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), ObserverError>;
+    fn frame(&mut self, _f: &crate::Frame<D>) -> Result<(), ObserverError> {
+        Ok(())
+    }
+    /// The state at the top of a step, before anything of that step was emitted.
+    fn checkpoint(&mut self, _c: &Checkpoint<D>) -> Result<(), ObserverError> {
+        Ok(())
+    }
+}
+

@@ -1,0 +1,27 @@
+//! MCAP recordings of softjam runs: the [`Recorder`] (writes off the simulation thread, closes a
+//! chunk every few seconds, stops at its first I/O error) and [`Replay`] (reads a mapped file with
+//! memory bounded by a chunk and a frame, and reads the readable prefix of a truncated one).
+
+mod fail_stop;
+// pub mod recorder;
+// pub mod replay;
+pub mod topics;
+
+// pub use recorder::{Compression, RecordOptions, Recorder};
+// pub use replay::{Replay, ReplayError, Sample};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("cannot write the recording {path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("MCAP writer failed on {path}: {source}")]
+    Mcap { path: String, source: mcap::McapError },
+    #[error("the recorder thread stopped after an earlier error: {0}")]
+    Stopped(String),
+}
+
+/// log_time of a message at simulated time t: t × 10⁹, so viewers that read log_time as
+/// nanoseconds show simulated time in seconds. The exact t is in every message as well.
+pub fn log_time(t: f64) -> u64 {
+    (t * 1e9).round().max(0.0) as u64
+}

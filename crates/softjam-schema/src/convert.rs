@@ -1,0 +1,165 @@
+//! Wire ⇄ application conversions.
+
+use crate::{wire, WireError};
+use softjam_core::{Frame, Vector};
+
+/// [[x, y], …] → [x, y, …]
+pub fn flatten<const D: usize, T: Copy>(v: &[[T; D]]) -> Vec<T> {
+    v.iter().flat_map(|x| x.iter().copied()).collect()
+}
+
+/// [x, y, …] → [[x, y], …], checking the length against n particles.
+pub fn unflatten<const D: usize, T: Copy + Default>(what: &'static str, v: &[T], n: usize) -> Result<Vec<[T; D]>, WireError> {
+    if v.len() != n * D {
+        return Err(WireError::Length { what, expected: n * D, found: v.len() });
+    }
+    Ok(v.chunks_exact(D)
+        .map(|c| {
+            let mut a = [T::default(); D];
+            a.copy_from_slice(c);
+            a
+        })
+        .collect())
+}
+
+pub fn diagnostics_to_wire(d: &softjam_core::Diagnostics) -> wire::Diagnostics {
+    wire::Diagnostics {
+        step: d.step,
+        t: d.t,
+        dt: d.dt,
+        energy: d.energy,
+        v_rms: d.v_rms,
+        v_max: d.v_max,
+        dv_dt: d.dv_dt,
+        z: d.z,
+        rebuilds: d.rebuilds,
+    }
+}
+
+pub fn diagnostics_from_wire(w: &wire::Diagnostics) -> softjam_core::Diagnostics {
+    softjam_core::Diagnostics {
+        step: w.step,
+        t: w.t,
+        dt: w.dt,
+        energy: w.energy,
+        v_rms: w.v_rms,
+        v_max: w.v_max,
+        dv_dt: w.dv_dt,
+        z: w.z,
+        rebuilds: w.rebuilds,
+    }
+}
+
+/// A frame on the wire; `f32_velocities` halves the velocity field, `energies` is optional.
+pub fn frame_to_wire<const D: usize>(f: &Frame<D>, f32_velocities: bool, energies: Option<&[f64]>) -> wire::Frame {
+    let (velocities, velocities_f32) = if f32_velocities {
+        (Vec::new(), f.velocities.iter().flat_map(|v| v.iter().map(|&x| x as f32)).collect())
+    } else {
+        (flatten(&f.velocities), Vec::new())
+    };
+    wire::Frame {
+        step: f.step,
+        t: f.t,
+        dim: D as u32,
+        box_side: f.box_side,
+        positions: flatten(&f.positions),
+        images: flatten(&f.images),
+        velocities,
+        velocities_f32,
+        energies: energies.map(<[f64]>::to_vec).unwrap_or_default(),
+    }
+}
+
+/// A frame from the wire, given the radii of the header.
+pub fn frame_from_wire<const D: usize>(w: &wire::Frame, radii: &[f64]) -> Result<Frame<D>, WireError> {
+    if w.dim as usize != D {
+        return Err(WireError::Dimension { what: "frame", expected: D, found: w.dim });
+    }
+    let n = radii.len();
+    let velocities: Vec<Vector<D>> = if w.velocities_f32.is_empty() {
+        unflatten("frame velocities", &w.velocities, n)?
+    } else {
+        let v: Vec<f64> = w.velocities_f32.iter().map(|&x| f64::from(x)).collect();
+        unflatten("frame velocities (f32)", &v, n)?
+    };
+    Ok(Frame {
+        step: w.step,
+        t: w.t,
+        box_side: w.box_side,
+        radii: radii.to_vec(),
+        positions: unflatten("frame positions", &w.positions, n)?,
+        images: unflatten("frame images", &w.images, n)?,
+        velocities,
+    })
+}
+
+
+pub fn checkpoint_to_wire<const D: usize>(c: &softjam_core::Checkpoint<D>) -> wire::Checkpoint {
+    wire::Checkpoint {
+        step: c.step,
+        t: c.t,
+        dim: D as u32,
+        box_side: c.box_side,
+        skin: c.skin,
+        ids: c.ids.clone(),
+        radii: c.radii.clone(),
+        positions: flatten(&c.positions),
+        images: flatten(&c.images),
+        build_positions: flatten(&c.build_positions),
+        builds: c.builds,
+        has_previous: c.previous.is_some(),
+        previous_t: c.previous.map_or(0.0, |p| p.0),
+        previous_energy: c.previous.map_or(0.0, |p| p.1),
+    }
+}
+
+pub fn checkpoint_from_wire<const D: usize>(w: &wire::Checkpoint) -> Result<softjam_core::Checkpoint<D>, WireError> {
+    if w.dim as usize != D {
+        return Err(WireError::Dimension { what: "checkpoint", expected: D, found: w.dim });
+    }
+    let n = w.ids.len();
+    if w.radii.len() != n {
+        return Err(WireError::Length { what: "checkpoint radii", expected: n, found: w.radii.len() });
+    }
+    Ok(softjam_core::Checkpoint {
+        step: w.step,
+        t: w.t,
+        box_side: w.box_side,
+        skin: w.skin,
+        ids: w.ids.clone(),
+        radii: w.radii.clone(),
+        positions: unflatten("checkpoint positions", &w.positions, n)?,
+        images: unflatten("checkpoint images", &w.images, n)?,
+        build_positions: unflatten("checkpoint build positions", &w.build_positions, n)?,
+        builds: w.builds,
+        previous: w.has_previous.then_some((w.previous_t, w.previous_energy)),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip_in_both_precisions() {
+        let f = Frame::<3> {
+            step: 7,
+            t: 1.5,
+            box_side: 10.0,
+            radii: vec![1.0, 1.4],
+            positions: vec![[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]],
+            images: vec![[0, -1, 2], [3, 0, 0]],
+            velocities: vec![[0.1, 0.2, 0.3], [-0.4, 0.5, 1e-3]],
+        };
+        let back: Frame<3> = frame_from_wire(&frame_to_wire(&f, false, None), &f.radii).expect("round trip");
+        assert_eq!(back, f);
+        let lossy: Frame<3> = frame_from_wire(&frame_to_wire(&f, true, None), &f.radii).expect("round trip");
+        for (a, b) in lossy.velocities.iter().flatten().zip(f.velocities.iter().flatten()) {
+            assert!((a - b).abs() <= 1e-7 * b.abs());
+        }
+        let e = frame_from_wire::<2>(&frame_to_wire(&f, false, None), &f.radii).expect_err("wrong dimension");
+        assert!(e.to_string().contains("dimension"));
+        let e = frame_from_wire::<3>(&frame_to_wire(&f, false, None), &[1.0]).expect_err("wrong n");
+        assert!(e.to_string().contains("expected 3"));
+    }
+}
