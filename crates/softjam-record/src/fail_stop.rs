@@ -15,6 +15,10 @@ impl<W> FailStop<W> {
         (Self { inner, failed: failed.clone() }, failed)
     }
 
+    pub fn get_mut(&mut self) -> &mut W {
+        &mut self.inner
+    }
+
     fn check(&self) -> io::Result<()> {
         match self.failed.lock().map(|g| g.clone()) {
             Ok(None) => Ok(()),

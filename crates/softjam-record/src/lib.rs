@@ -3,12 +3,12 @@
 //! memory bounded by a chunk and a frame, and reads the readable prefix of a truncated one).
 
 mod fail_stop;
-// pub mod recorder;
-// pub mod replay;
+pub mod recorder;
+pub mod replay;
 pub mod topics;
 
-// pub use recorder::{Compression, RecordOptions, Recorder};
-// pub use replay::{Replay, ReplayError, Sample};
+pub use recorder::{Compression, RecordOptions, Recorder};
+pub use replay::{Replay, ReplayError, Sample};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {

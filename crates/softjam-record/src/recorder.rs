@@ -1,0 +1,311 @@
+//! The MCAP writer. Messages are encoded and compressed on a thread of their own; the
+//! simulation only hands over owned values through a bounded queue.
+
+use crate::fail_stop::FailStop;
+use crate::{log_time, topics, RecordError};
+use mcap::records::{MessageHeader, Metadata};
+use prost::Message;
+use softjam_core::{Checkpoint, Diagnostics, Frame, Observer, ObserverError};
+use softjam_schema::{convert, names, wire, FILE_DESCRIPTOR_SET};
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::sync::{Arc, Condvar, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Compression {
+    Zstd,
+    Lz4,
+    None,
+}
+
+impl std::str::FromStr for Compression {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "zstd" => Ok(Self::Zstd),
+            "lz4" => Ok(Self::Lz4),
+            "none" => Ok(Self::None),
+            _ => Err(format!("compression `{s}`: allowed are `zstd`, `lz4`, `none`")),
+        }
+    }
+}
+
+#[derive(Clone, Debug)]
+pub struct RecordOptions {
+    pub compression: Compression,
+    /// Uncompressed bytes per chunk.
+    pub chunk_size: u64,
+    /// A chunk is closed at least this often (wall time), so a killed run loses at most this.
+    pub flush_every: Duration,
+    /// Velocities in frames as f32.
+    pub f32_velocities: bool,
+    /// Frames queued for the writer thread at most; the simulation waits beyond.
+    pub frames_in_flight: usize,
+}
+
+impl Default for RecordOptions {
+    fn default() -> Self {
+        Self { compression: Compression::Zstd, chunk_size: 4 << 20, flush_every: Duration::from_secs(2), f32_velocities: false, frames_in_flight: 2 }
+    }
+}
+
+/// What the writer thread reports when the file is finished.
+#[derive(Clone, Debug, Default)]
+pub struct RecordSummary {
+    pub messages: u64,
+    pub chunks: u32,
+    pub bytes_on_disk: u64,
+    /// Bytes of message data before compression.
+    pub message_bytes: u64,
+    pub frames: u64,
+}
+
+enum Job<const D: usize> {
+    Diagnostics(Diagnostics),
+    Frame(Frame<D>),
+    Checkpoint(Box<Checkpoint<D>>),
+    Tracers(wire::TracerSample),
+    /// An already encoded message, copied from another recording (resume, recover).
+    Raw { topic: String, log_time: u64, sequence: u32, data: Vec<u8> },
+}
+
+type Throttle = Arc<(Mutex<usize>, Condvar)>;
+
+/// Writes one recording. Dropping it without [`Recorder::finish`] still finishes the file.
+pub struct Recorder<const D: usize> {
+    tx: Option<SyncSender<Job<D>>>,
+    handle: Option<JoinHandle<Result<RecordSummary, RecordError>>>,
+    failed: Arc<Mutex<Option<String>>>,
+    frames: Throttle,
+    max_frames: usize,
+}
+
+impl<const D: usize> Recorder<D> {
+    /// Creates the file and writes the schemas, channels, the header message and metadata.
+    pub fn create(path: &Path, header: &wire::RunHeader, opts: &RecordOptions) -> Result<Self, RecordError> {
+        let file = File::create(path).map_err(|source| RecordError::Io { path: path.display().to_string(), source })?;
+        let (sink, failed) = FailStop::new(BufWriter::with_capacity(1 << 20, file));
+        let compression = match opts.compression {
+            Compression::Zstd => Some(mcap::Compression::Zstd),
+            Compression::Lz4 => Some(mcap::Compression::Lz4),
+            Compression::None => None,
+        };
+        let p = path.display().to_string();
+        let mcap_err = |source| RecordError::Mcap { path: p.clone(), source };
+        let mut w = mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(opts.chunk_size))
+            .library(format!("softjam {}", header.softjam_version))
+            .create(sink)
+            .map_err(mcap_err)?;
+        let mut channels = BTreeMap::new();
+        for (topic, schema) in [
+            (topics::HEADER, names::HEADER),
+            (topics::DIAGNOSTICS, names::DIAGNOSTICS),
+            (topics::FRAMES, names::FRAME),
+            (topics::TRACERS, names::TRACERS),
+            (topics::CHECKPOINTS, names::CHECKPOINT),
+        ] {
+            let sid = w.add_schema(schema, "protobuf", FILE_DESCRIPTOR_SET).map_err(mcap_err)?;
+            let cid = w.add_channel(sid, topic, "protobuf", &BTreeMap::new()).map_err(mcap_err)?;
+            channels.insert(topic.to_string(), cid);
+        }
+        w.write_metadata(&Metadata { name: topics::HEADER_METADATA.into(), metadata: header_metadata(header) }).map_err(mcap_err)?;
+        let t0 = log_time(header.t_start);
+        let hdr = MessageHeader { channel_id: channels[topics::HEADER], sequence: 0, log_time: t0, publish_time: t0 };
+        w.write_to_known_channel(&hdr, &header.encode_to_vec()).map_err(mcap_err)?;
+        let (tx, rx) = sync_channel(4096);
+        let frames: Throttle = Arc::new((Mutex::new(0), Condvar::new()));
+        let ctx = Thread { w: Some(w), channels, path: path.to_path_buf(), opts: opts.clone(), frames: frames.clone(), failed: failed.clone() };
+        let handle = std::thread::Builder::new()
+            .name("softjam-recorder".into())
+            .spawn(move || ctx.run(rx))
+            .map_err(|source| RecordError::Io { path: path.display().to_string(), source })?;
+        Ok(Self { tx: Some(tx), handle: Some(handle), failed, frames, max_frames: opts.frames_in_flight.max(1) })
+    }
+
+    fn send(&self, job: Job<D>) -> Result<(), RecordError> {
+        let tx = self.tx.as_ref().ok_or_else(|| RecordError::Stopped("recorder already finished".into()))?;
+        tx.send(job).map_err(|_| self.stopped())
+    }
+
+    fn stopped(&self) -> RecordError {
+        let why = self.failed.lock().ok().and_then(|g| g.clone()).unwrap_or_else(|| "writer thread ended".into());
+        RecordError::Stopped(why)
+    }
+
+    pub fn diagnostics(&self, d: &Diagnostics) -> Result<(), RecordError> {
+        self.send(Job::Diagnostics(*d))
+    }
+
+    pub fn frame(&self, f: Frame<D>) -> Result<(), RecordError> {
+        let (lock, cv) = &*self.frames;
+        let mut n = lock.lock().map_err(|_| self.stopped())?;
+        while *n >= self.max_frames {
+            let (g, _) = cv.wait_timeout(n, Duration::from_millis(50)).map_err(|_| self.stopped())?;
+            n = g;
+            if self.failed.lock().map(|g| g.is_some()).unwrap_or(true) {
+                return Err(self.stopped());
+            }
+        }
+        *n += 1;
+        drop(n);
+        self.send(Job::Frame(f))
+    }
+
+    pub fn checkpoint(&self, c: &Checkpoint<D>) -> Result<(), RecordError> {
+        self.send(Job::Checkpoint(Box::new(c.clone())))
+    }
+
+    pub fn tracers(&self, s: wire::TracerSample) -> Result<(), RecordError> {
+        self.send(Job::Tracers(s))
+    }
+
+    /// Copies an encoded message from another recording.
+    pub fn raw(&self, topic: &str, log_time: u64, sequence: u32, data: Vec<u8>) -> Result<(), RecordError> {
+        self.send(Job::Raw { topic: topic.to_string(), log_time, sequence, data })
+    }
+
+    /// Writes the summary, chunk index and statistics and closes the file.
+    pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
+        self.tx.take();
+        match self.handle.take().map(|h| h.join()) {
+            Some(Ok(r)) => r,
+            Some(Err(_)) => Err(RecordError::Stopped("recorder thread panicked".into())),
+            None => Err(RecordError::Stopped("recorder already finished".into())),
+        }
+    }
+}
+
+impl<const D: usize> Drop for Recorder<D> {
+    fn drop(&mut self) {
+        self.tx.take();
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+impl<const D: usize> Observer<D> for Recorder<D> {
+    fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), ObserverError> {
+        Ok(Recorder::diagnostics(self, d)?)
+    }
+    fn frame(&mut self, f: &Frame<D>) -> Result<(), ObserverError> {
+        Ok(Recorder::frame(self, f.clone())?)
+    }
+    fn checkpoint(&mut self, c: &Checkpoint<D>) -> Result<(), ObserverError> {
+        Ok(Recorder::checkpoint(self, c)?)
+    }
+}
+
+fn header_metadata(h: &wire::RunHeader) -> BTreeMap<String, String> {
+    let mut m = BTreeMap::new();
+    m.insert("format_version".into(), h.format_version.to_string());
+    m.insert("softjam_version".into(), h.softjam_version.clone());
+    m.insert("git_commit".into(), h.git_commit.clone());
+    m.insert("config_toml".into(), h.config_toml.clone());
+    m.insert("seed".into(), h.seed.to_string());
+    m.insert("dim".into(), h.dim.to_string());
+    m.insert("n".into(), h.n.to_string());
+    m.insert("box_side".into(), format!("{:e}", h.box_side));
+    m.insert("phi".into(), format!("{:e}", h.phi));
+    m.insert("position_convention".into(), h.position_convention.clone());
+    m.insert("velocity_precision".into(), h.velocity_precision.clone());
+    m.insert("log_time_convention".into(), h.log_time_convention.clone());
+    m
+}
+
+struct Thread {
+    w: Option<mcap::Writer<FailStop<BufWriter<File>>>>,
+    channels: BTreeMap<String, u16>,
+    path: PathBuf,
+    opts: RecordOptions,
+    frames: Throttle,
+    failed: Arc<Mutex<Option<String>>>,
+}
+
+impl Thread {
+    fn run<const D: usize>(mut self, rx: Receiver<Job<D>>) -> Result<RecordSummary, RecordError> {
+        let r = self.drain(rx);
+        if let Err(e) = &r {
+            // Make the simulation side see the failure at its next send.
+            if let Ok(mut g) = self.failed.lock() {
+                g.get_or_insert_with(|| e.to_string());
+            }
+            self.frames.1.notify_all();
+        }
+        r
+    }
+
+    fn drain<const D: usize>(&mut self, rx: Receiver<Job<D>>) -> Result<RecordSummary, RecordError> {
+        let p = self.path.display().to_string();
+        let mcap_err = |source| RecordError::Mcap { path: p.clone(), source };
+        let mut sum = RecordSummary::default();
+        let mut last_flush = Instant::now();
+        let mut w = self.w.take().ok_or_else(|| RecordError::Stopped("writer missing".into()))?;
+        let mut buf = Vec::new();
+        loop {
+            // Wake up now and then even without messages, to close chunks on time.
+            let job = match rx.recv_timeout(self.opts.flush_every) {
+                Ok(j) => Some(j),
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) => None,
+                Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+            };
+            if let Some(job) = job {
+                buf.clear();
+                let (topic, t, seq) = match &job {
+                    Job::Diagnostics(d) => {
+                        convert::diagnostics_to_wire(d).encode(&mut buf).map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        (topics::DIAGNOSTICS, log_time(d.t), d.step as u32)
+                    }
+                    Job::Frame(f) => {
+                        convert::frame_to_wire(f, self.opts.f32_velocities, None).encode(&mut buf).map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        (topics::FRAMES, log_time(f.t), f.step as u32)
+                    }
+                    Job::Checkpoint(c) => {
+                        convert::checkpoint_to_wire(c).encode(&mut buf).map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        (topics::CHECKPOINTS, log_time(c.t), c.step as u32)
+                    }
+                    Job::Tracers(s) => {
+                        s.encode(&mut buf).map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        (topics::TRACERS, log_time(s.t), s.step as u32)
+                    }
+                    Job::Raw { topic, log_time, sequence, data } => {
+                        buf.extend_from_slice(data);
+                        (topic.as_str(), *log_time, *sequence)
+                    }
+                };
+                let cid = *self.channels.get(topic).ok_or_else(|| RecordError::Stopped(format!("unknown topic {topic}")))?;
+                let hdr = MessageHeader { channel_id: cid, sequence: seq, log_time: t, publish_time: t };
+                w.write_to_known_channel(&hdr, &buf).map_err(mcap_err)?;
+                sum.messages += 1;
+                sum.message_bytes += buf.len() as u64;
+                if let Job::Frame(_) = job {
+                    sum.frames += 1;
+                    let (lock, cv) = &*self.frames;
+                    if let Ok(mut n) = lock.lock() {
+                        *n = n.saturating_sub(1);
+                    }
+                    cv.notify_all();
+                }
+            }
+            if last_flush.elapsed() >= self.opts.flush_every {
+                w.flush().map_err(mcap_err)?;
+                last_flush = Instant::now();
+            }
+        }
+        let s = w.finish().map_err(mcap_err)?;
+        sum.chunks = s.chunk_indexes.len() as u32;
+        let mut sink = w.into_inner();
+        let io_err = |source| RecordError::Io { path: p.clone(), source };
+        std::io::Write::flush(&mut sink).map_err(io_err)?;
+        sink.get_mut().get_ref().sync_all().map_err(io_err)?;
+        sum.bytes_on_disk = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
+        Ok(sum)
+    }
+}

@@ -1,0 +1,263 @@
+//! Reading a recording back: the file is memory-mapped and streamed chunk by chunk, so memory
+//! stays bounded by one decompressed chunk and one decoded frame. A truncated file (a killed
+//! run) yields everything up to its last complete chunk, then a [`ReplayError::Truncated`].
+
+use crate::topics;
+use prost::Message;
+use softjam_core::{Checkpoint, Diagnostics, Frame};
+use softjam_schema::{convert, wire, WireError};
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error("cannot read {path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path} is not an MCAP recording: {reason}")]
+    NotMcap { path: String, reason: String },
+    #[error("{path} has no softjam run header (topic /header): not a softjam recording, or cut before its first chunk")]
+    NoHeader { path: String },
+    #[error("{path} is truncated or corrupt after {messages} readable messages (last readable t = {last_t}): {reason}")]
+    Truncated { path: String, messages: u64, last_t: f64, reason: String },
+    #[error("{path}: a {topic} message (log_time {log_time}) does not decode: {reason}")]
+    Decode { path: String, topic: String, log_time: u64, reason: String },
+    #[error("{path}: {source}")]
+    Wire { path: String, source: WireError },
+    #[error("{path} records d = {found}, but d = {expected} was asked for")]
+    Dimension { path: String, expected: usize, found: u32 },
+    #[error("{path} has no messages on {topic}{hint}")]
+    MissingTopic { path: String, topic: String, hint: String },
+}
+
+/// One raw message of the recording, in file (= time) order.
+#[derive(Clone, Debug)]
+pub struct Sample {
+    pub topic: String,
+    pub log_time: u64,
+    pub sequence: u32,
+    pub data: Vec<u8>,
+}
+
+/// An open recording.
+pub struct Replay {
+    path: PathBuf,
+    map: memmap2::Mmap,
+    header: wire::RunHeader,
+    finished: bool,
+}
+
+fn map_file(path: &Path) -> Result<memmap2::Mmap, ReplayError> {
+    let io = |source| ReplayError::Io { path: path.display().to_string(), source };
+    let file = std::fs::File::open(path).map_err(io)?;
+    // SAFETY: the map is read-only; softjam never writes a recording it is reading, and a file
+    // truncated underneath would fault as in any mmap reader (recordings are written once).
+    #[allow(unsafe_code)]
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(io)?;
+    Ok(map)
+}
+
+impl Replay {
+    pub fn open(path: &Path) -> Result<Self, ReplayError> {
+        let map = map_file(path)?;
+        let p = path.display().to_string();
+        if map.len() < 8 || &map[..8] != mcap::MAGIC {
+            return Err(ReplayError::NotMcap { path: p, reason: "it does not start with the MCAP magic bytes".into() });
+        }
+        let finished = map.len() >= 16 && &map[map.len() - 8..] == mcap::MAGIC && matches!(mcap::Summary::read(&map), Ok(Some(_)));
+        let mut r = Self { path: path.to_path_buf(), map, header: wire::RunHeader::default(), finished };
+        let first = r.samples()?.find(|s| s.as_ref().map_or(true, |s| s.topic == topics::HEADER));
+        let h = match first {
+            Some(Ok(s)) => wire::RunHeader::decode(s.data.as_slice()).map_err(|e| r.decode_err(topics::HEADER, s.log_time, e))?,
+            Some(Err(ReplayError::Truncated { .. })) | None => return Err(ReplayError::NoHeader { path: p }),
+            Some(Err(e)) => return Err(e),
+        };
+        r.header = h;
+        Ok(r)
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    pub fn header(&self) -> &wire::RunHeader {
+        &self.header
+    }
+
+    pub fn dim(&self) -> usize {
+        self.header.dim as usize
+    }
+
+    /// True when the file ends with a summary section and the closing magic bytes.
+    pub fn is_finished(&self) -> bool {
+        self.finished
+    }
+
+    pub fn file_bytes(&self) -> u64 {
+        self.map.len() as u64
+    }
+
+    fn decode_err(&self, topic: &str, log_time: u64, e: prost::DecodeError) -> ReplayError {
+        ReplayError::Decode { path: self.path.display().to_string(), topic: topic.into(), log_time, reason: e.to_string() }
+    }
+
+    /// Every message in file order; the last item is an error if the file is cut short.
+    pub fn samples(&self) -> Result<impl Iterator<Item = Result<Sample, ReplayError>> + '_, ReplayError> {
+        let p = self.path.display().to_string();
+        let mut stream = mcap::MessageStream::new_with_options(&self.map, mcap::read::Options::IgnoreEndMagic.into())
+            .map_err(|e| ReplayError::NotMcap { path: p.clone(), reason: e.to_string() })?;
+        let mut done = false;
+        let mut count = 0u64;
+        let mut last_t = f64::NAN;
+        Ok(std::iter::from_fn(move || {
+            if done {
+                return None;
+            }
+            match stream.next() {
+                Some(Ok(m)) => {
+                    count += 1;
+                    last_t = m.log_time as f64 * 1e-9;
+                    Some(Ok(Sample { topic: m.channel.topic.clone(), log_time: m.log_time, sequence: m.sequence, data: into_vec(m.data) }))
+                }
+                Some(Err(e)) => {
+                    done = true;
+                    Some(Err(ReplayError::Truncated { path: p.clone(), messages: count, last_t, reason: e.to_string() }))
+                }
+                None => None,
+            }
+        }))
+    }
+
+    /// Messages of one topic, decoded.
+    pub fn topic<'a, T: Message + Default + 'a>(&'a self, topic: &'a str) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
+        Ok(self.samples()?.filter(move |s| s.as_ref().map_or(true, |s| s.topic == topic)).map(move |s| {
+            let s = s?;
+            T::decode(s.data.as_slice()).map_err(|e| self.decode_err(topic, s.log_time, e))
+        }))
+    }
+
+    fn check_dim<const D: usize>(&self) -> Result<(), ReplayError> {
+        if self.dim() == D {
+            Ok(())
+        } else {
+            Err(ReplayError::Dimension { path: self.path.display().to_string(), expected: D, found: self.header.dim })
+        }
+    }
+
+    /// Particle frames in time order, one decoded at a time.
+    pub fn frames<const D: usize>(&self) -> Result<impl Iterator<Item = Result<Frame<D>, ReplayError>> + '_, ReplayError> {
+        self.check_dim::<D>()?;
+        let p = self.path.display().to_string();
+        Ok(self.topic::<wire::Frame>(topics::FRAMES)?.map(move |w| {
+            let w = w?;
+            convert::frame_from_wire::<D>(&w, &self.header.radii).map_err(|source| ReplayError::Wire { path: p.clone(), source })
+        }))
+    }
+
+    /// The frame whose time is nearest t.
+    pub fn frame_nearest<const D: usize>(&self, t: f64) -> Result<Frame<D>, ReplayError> {
+        let target = crate::log_time(t);
+        let mut best: Option<Sample> = None;
+        for s in self.samples()? {
+            let s = match s {
+                Ok(s) => s,
+                Err(e @ ReplayError::Truncated { .. }) if best.is_some() => {
+                    let _ = e;
+                    break;
+                }
+                Err(e) => return Err(e),
+            };
+            if s.topic == topics::FRAMES && best.as_ref().is_none_or(|b| s.log_time.abs_diff(target) < b.log_time.abs_diff(target)) {
+                best = Some(s);
+            }
+        }
+        let s = best.ok_or_else(|| self.missing(topics::FRAMES, " (the run's schedule recorded no frames)"))?;
+        self.check_dim::<D>()?;
+        let w = wire::Frame::decode(s.data.as_slice()).map_err(|e| self.decode_err(topics::FRAMES, s.log_time, e))?;
+        convert::frame_from_wire::<D>(&w, &self.header.radii).map_err(|source| ReplayError::Wire { path: self.path.display().to_string(), source })
+    }
+
+    /// All diagnostics rows. With `prefix_ok`, a truncated file gives its readable rows and the
+    /// reason it ends; otherwise truncation is an error.
+    pub fn diagnostics(&self, prefix_ok: bool) -> Result<(Vec<Diagnostics>, Option<String>), ReplayError> {
+        let mut rows = Vec::new();
+        for d in self.topic::<wire::Diagnostics>(topics::DIAGNOSTICS)? {
+            match d {
+                Ok(d) => rows.push(convert::diagnostics_from_wire(&d)),
+                Err(e @ ReplayError::Truncated { .. }) if prefix_ok => return Ok((rows, Some(e.to_string()))),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok((rows, None))
+    }
+
+    /// The last checkpoint in the readable part of the file.
+    pub fn last_checkpoint<const D: usize>(&self) -> Result<Option<Checkpoint<D>>, ReplayError> {
+        self.check_dim::<D>()?;
+        let mut last: Option<Sample> = None;
+        for s in self.samples()? {
+            match s {
+                Ok(s) if s.topic == topics::CHECKPOINTS => last = Some(s),
+                Ok(_) | Err(ReplayError::Truncated { .. }) => {}
+                Err(e) => return Err(e),
+            }
+        }
+        last.map(|s| {
+            let w = wire::Checkpoint::decode(s.data.as_slice()).map_err(|e| self.decode_err(topics::CHECKPOINTS, s.log_time, e))?;
+            convert::checkpoint_from_wire::<D>(&w).map_err(|source| ReplayError::Wire { path: self.path.display().to_string(), source })
+        })
+        .transpose()
+    }
+
+    pub fn missing(&self, topic: &str, hint: &str) -> ReplayError {
+        ReplayError::MissingTopic { path: self.path.display().to_string(), topic: topic.into(), hint: hint.into() }
+    }
+
+    /// Counts, time span and sizes, from one pass over the readable messages.
+    pub fn stats(&self) -> Result<Stats, ReplayError> {
+        let mut st = Stats { finished: self.finished, file_bytes: self.file_bytes(), ..Stats::default() };
+        for s in self.samples()? {
+            match s {
+                Ok(s) => {
+                    let e = st.topics.entry(s.topic.clone()).or_default();
+                    e.messages += 1;
+                    e.bytes += s.data.len() as u64;
+                    st.message_bytes += s.data.len() as u64;
+                    let t = s.log_time as f64 * 1e-9;
+                    st.t_first = st.t_first.min(t);
+                    st.t_last = st.t_last.max(t);
+                }
+                Err(e @ ReplayError::Truncated { .. }) => st.truncated = Some(e.to_string()),
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(st)
+    }
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct TopicStats {
+    pub messages: u64,
+    pub bytes: u64,
+}
+
+#[derive(Clone, Debug)]
+pub struct Stats {
+    pub topics: BTreeMap<String, TopicStats>,
+    pub t_first: f64,
+    pub t_last: f64,
+    pub message_bytes: u64,
+    pub file_bytes: u64,
+    pub finished: bool,
+    pub truncated: Option<String>,
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        Self { topics: BTreeMap::new(), t_first: f64::INFINITY, t_last: f64::NEG_INFINITY, message_bytes: 0, file_bytes: 0, finished: false, truncated: None }
+    }
+}
+
+fn into_vec(c: Cow<'_, [u8]>) -> Vec<u8> {
+    c.into_owned()
+}

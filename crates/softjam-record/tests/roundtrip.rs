@@ -1,0 +1,169 @@
+//! Write → read back → compare, one behaviour per test.
+
+use softjam_core::{Checkpoint, Diagnostics, Frame};
+use softjam_record::{Compression, RecordOptions, Recorder, Replay, ReplayError};
+use softjam_schema::wire;
+use std::path::PathBuf;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("softjam-record-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d.join(name)
+}
+
+fn header(n: usize) -> wire::RunHeader {
+    wire::RunHeader {
+        format_version: softjam_schema::FORMAT_VERSION,
+        softjam_version: "test".into(),
+        dim: 2,
+        n: n as u64,
+        box_side: 10.0,
+        radii: (0..n).map(|i| if i < n / 2 { 1.0 } else { 1.4 }).collect(),
+        config_toml: "version = 1\n".into(),
+        ..Default::default()
+    }
+}
+
+fn frame(n: usize, k: u64) -> Frame<2> {
+    Frame {
+        step: k,
+        t: k as f64 * 0.5,
+        box_side: 10.0,
+        radii: header(n).radii,
+        positions: (0..n).map(|i| [(i as f64 * 0.37 + k as f64) % 10.0, (i as f64 * 0.11) % 10.0]).collect(),
+        images: (0..n).map(|i| [i as i32 % 3 - 1, -(k as i32)]).collect(),
+        velocities: (0..n).map(|i| [1e-3 * i as f64, -2e-3 * k as f64]).collect(),
+    }
+}
+
+fn diag(k: u64) -> Diagnostics {
+    Diagnostics { step: k, t: k as f64 * 0.5, dt: 0.5, energy: 1.0 / (1.0 + k as f64), v_rms: 0.1, v_max: 0.3, dv_dt: -0.01, z: 4.0, rebuilds: k / 3 }
+}
+
+fn write(path: &PathBuf, compression: Compression, frames: u64) -> Vec<Frame<2>> {
+    let opts = RecordOptions { compression, chunk_size: 64 << 10, ..RecordOptions::default() };
+    let r = Recorder::<2>::create(path, &header(500), &opts).expect("create");
+    let mut written = Vec::new();
+    for k in 0..frames {
+        r.diagnostics(&diag(k)).expect("diag");
+        let f = frame(500, k);
+        r.frame(f.clone()).expect("frame");
+        written.push(f);
+    }
+    r.finish().expect("finish");
+    written
+}
+
+#[test]
+fn every_compression_reads_back_what_was_written() {
+    for c in [Compression::Zstd, Compression::Lz4, Compression::None] {
+        let path = tmp(&format!("rt-{c:?}.mcap"));
+        let written = write(&path, c, 12);
+        let r = Replay::open(&path).expect("open");
+        assert!(r.is_finished());
+        assert_eq!(r.header().n, 500);
+        let frames: Vec<Frame<2>> = r.frames::<2>().expect("frames").collect::<Result<_, _>>().expect("decode");
+        assert_eq!(frames, written);
+        let (d, trunc) = r.diagnostics(false).expect("diagnostics");
+        assert!(trunc.is_none());
+        assert_eq!(d, (0..12).map(diag).collect::<Vec<_>>());
+        let st = r.stats().expect("stats");
+        assert_eq!(st.topics["/frames"].messages, 12);
+        assert_eq!(st.t_last, 5.5);
+        let near = r.frame_nearest::<2>(2.6).expect("nearest");
+        assert_eq!(near.t, 2.5);
+    }
+}
+
+#[test]
+fn a_truncated_file_gives_its_readable_prefix_and_says_why() {
+    let path = tmp("trunc.mcap");
+    write(&path, Compression::Zstd, 40);
+    let bytes = std::fs::read(&path).expect("read");
+    let cut = tmp("trunc-cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).expect("write");
+    let r = Replay::open(&cut).expect("header chunk survives");
+    assert!(!r.is_finished());
+    let (rows, why) = r.diagnostics(true).expect("prefix");
+    assert!(!rows.is_empty() && rows.len() < 40, "{} rows", rows.len());
+    assert!(why.as_deref().is_some_and(|w| w.contains("truncated")), "{why:?}");
+    let strict = r.diagnostics(false).expect_err("strict read fails");
+    assert!(matches!(strict, ReplayError::Truncated { .. }), "{strict}");
+    // Frames read so far are exact.
+    for (k, f) in r.frames::<2>().expect("frames").take_while(Result::is_ok).enumerate() {
+        assert_eq!(f.expect("ok"), frame(500, k as u64));
+    }
+}
+
+#[test]
+fn garbage_and_foreign_files_are_clear_errors() {
+    let path = tmp("garbage.mcap");
+    std::fs::write(&path, b"this is not a recording at all").expect("write");
+    let e = Replay::open(&path).err().expect("garbage");
+    assert!(e.to_string().contains("not an MCAP recording"), "{e}");
+    let e = Replay::open(&tmp("does-not-exist.mcap")).err().expect("missing");
+    assert!(e.to_string().contains("cannot read"), "{e}");
+    let path = tmp("cut-early.mcap");
+    write(&path, Compression::Zstd, 3);
+    let bytes = std::fs::read(&path).expect("read");
+    std::fs::write(&path, &bytes[..12]).expect("write");
+    let e = Replay::open(&path).err().expect("too short");
+    assert!(e.to_string().contains("no softjam run header"), "{e}");
+    let ok = tmp("dim.mcap");
+    write(&ok, Compression::Lz4, 2);
+    let e = Replay::open(&ok).expect("open").frames::<3>().err().expect("wrong d");
+    assert!(e.to_string().contains("d = 2"), "{e}");
+}
+
+#[test]
+fn checkpoints_round_trip() {
+    let path = tmp("cp.mcap");
+    let r = Recorder::<2>::create(&path, &header(4), &RecordOptions::default()).expect("create");
+    let cp = Checkpoint::<2> {
+        step: 9,
+        t: 4.5,
+        box_side: 10.0,
+        skin: 0.3,
+        ids: vec![2, 0, 3, 1],
+        radii: vec![1.4, 1.0, 1.4, 1.0],
+        positions: vec![[1.0, 2.0], [3.0, 4.0], [5.0, 6.0], [7.0, 8.0]],
+        images: vec![[0, 0], [1, -1], [0, 2], [0, 0]],
+        build_positions: vec![[1.1, 2.0], [3.0, 4.0], [5.0, 6.1], [7.0, 8.0]],
+        builds: 17,
+        previous: Some((4.4, 0.25)),
+    };
+    r.checkpoint(&cp).expect("checkpoint");
+    r.finish().expect("finish");
+    let back = Replay::open(&path).expect("open").last_checkpoint::<2>().expect("read");
+    assert_eq!(back, Some(cp));
+}
+
+/// A full disk: the error surfaces at the next call or at finish, and nothing is swallowed.
+#[test]
+fn a_failing_disk_is_an_error_not_a_warning() {
+    let full = std::path::Path::new("/dev/full");
+    if !full.exists() {
+        eprintln!("skipped: /dev/full is not available here");
+        return;
+    }
+    let opts = RecordOptions { chunk_size: 4096, ..RecordOptions::default() };
+    let r = match Recorder::<2>::create(full, &header(500), &opts) {
+        Err(e) => {
+            assert!(e.to_string().contains("/dev/full"), "{e}");
+            return;
+        }
+        Ok(r) => r,
+    };
+    let mut failed = false;
+    for k in 0..200 {
+        if r.frame(frame(500, k)).is_err() {
+            failed = true;
+            break;
+        }
+    }
+    let fin = r.finish();
+    assert!(failed || fin.is_err(), "writing to a full disk must fail");
+    if let Err(e) = fin {
+        assert!(e.to_string().contains("No space") || e.to_string().contains("stopped"), "{e}");
+    }
+}
