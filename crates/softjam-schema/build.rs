@@ -16,7 +16,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("cargo:rerun-if-changed={}", f.display());
     }
     println!("cargo:rerun-if-changed={}", dir.display());
-    let rel: Vec<PathBuf> = files.iter().map(|f| f.strip_prefix(&root).map(PathBuf::from)).collect::<Result<_, _>>()?;
+    let rel: Vec<PathBuf> = files
+        .iter()
+        .map(|f| f.strip_prefix(&root).map(PathBuf::from))
+        .collect::<Result<_, _>>()?;
     let fds = protox::compile(&rel, [&root])?;
     let out = PathBuf::from(std::env::var("OUT_DIR")?);
     std::fs::write(out.join("softjam_v1.fds.bin"), fds.encode_to_vec())?;

@@ -60,8 +60,18 @@ const SKIN: f64 = 0.3;
 
 fn cases(args: &BenchArgs, protocol: &str) -> Vec<(usize, usize, f64)> {
     let mut c = match (protocol, args.quick) {
-        ("peer", false) => vec![(2, 1 << 14, 0.9), (2, 1 << 16, 0.9), (2, 1 << 18, 0.9), (3, 1 << 16, 0.7)],
-        ("late", false) => vec![(2, 1 << 16, 0.9), (2, 1 << 18, 0.9), (2, 1 << 20, 0.9), (3, 1 << 16, 0.7)],
+        ("peer", false) => vec![
+            (2, 1 << 14, 0.9),
+            (2, 1 << 16, 0.9),
+            (2, 1 << 18, 0.9),
+            (3, 1 << 16, 0.7),
+        ],
+        ("late", false) => vec![
+            (2, 1 << 16, 0.9),
+            (2, 1 << 18, 0.9),
+            (2, 1 << 20, 0.9),
+            (3, 1 << 16, 0.7),
+        ],
         (_, true) => vec![(2, 1 << 12, 0.9), (3, 1 << 12, 0.7)],
         _ => vec![],
     };
@@ -69,21 +79,35 @@ fn cases(args: &BenchArgs, protocol: &str) -> Vec<(usize, usize, f64)> {
     c
 }
 
-fn one<const D: usize>(args: &BenchArgs, protocol: &str, n: usize, phi: f64, threads: usize) -> Result<BenchRow> {
+fn one<const D: usize>(
+    args: &BenchArgs,
+    protocol: &str,
+    n: usize,
+    phi: f64,
+    threads: usize,
+) -> Result<BenchRow> {
     let radii = species_radii(n);
     let l = box_length(D, &radii, phi);
     let pos = match &args.init_dir {
         Some(dir) => {
             let p = dir.join(format!("init_d{D}_n{n}_phi{phi}_s0.csv"));
-            read_table::<D>(&p).with_context(|| format!("peer configuration {}", p.display()))?.0
+            read_table::<D>(&p)
+                .with_context(|| format!("peer configuration {}", p.display()))?
+                .0
         }
         None => uniform_positions::<D>(n, l, 0),
     };
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
     pool.install(|| {
         let base = crate::alloc::reset_peak();
         let mut sys = System::new(PeriodicBox::<D>::new(l), &pos, &radii, SKIN)?;
-        let warm = if protocol == "late" { (10.0 / DT) as usize } else { args.warm };
+        let warm = if protocol == "late" {
+            (10.0 / DT) as usize
+        } else {
+            args.warm
+        };
         for _ in 0..warm {
             sys.compute_forces();
             sys.advance(DT, None)?;
@@ -119,11 +143,23 @@ pub fn main(args: &BenchArgs) -> Result<()> {
     if !args.json {
         println!(
             "{:<8} {:>2} {:>8} {:>5} {:>7} {:>14} {:>9} {:>22} {:>11} {:>12}",
-            "protocol", "d", "N", "phi", "threads", "part-steps/s", "rebuilds", "E/N after warm+steps", "peak B/N", "state B/N"
+            "protocol",
+            "d",
+            "N",
+            "phi",
+            "threads",
+            "part-steps/s",
+            "rebuilds",
+            "E/N after warm+steps",
+            "peak B/N",
+            "state B/N"
         );
     }
     for protocol in &args.protocol {
-        anyhow::ensure!(protocol == "peer" || protocol == "late", "unknown protocol `{protocol}`: allowed are `peer` and `late`");
+        anyhow::ensure!(
+            protocol == "peer" || protocol == "late",
+            "unknown protocol `{protocol}`: allowed are `peer` and `late`"
+        );
         for (d, n, phi) in cases(args, protocol) {
             for &th in &args.threads {
                 let r = match d {

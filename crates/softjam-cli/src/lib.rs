@@ -3,4 +3,5 @@
 pub mod alloc;
 pub mod bench;
 pub mod progress;
+pub mod recording;
 pub mod simulate;

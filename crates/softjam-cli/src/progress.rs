@@ -14,7 +14,11 @@ pub struct Progress {
 
 impl Progress {
     pub fn new(t_end: f64, quiet: bool) -> Self {
-        let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr()) };
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::with_draw_target(Some(TICKS), ProgressDrawTarget::stderr())
+        };
         bar.set_style(
             ProgressStyle::with_template("{spinner} [{bar:30}] t = {msg} (log time) ETA {eta}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -37,7 +41,10 @@ impl<const D: usize> Observer<D> for Progress {
     fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), ObserverError> {
         if d.step % 16 == 0 {
             self.bar.set_position(log_position(d.t, self.t_end));
-            self.bar.set_message(format!("{:.4e} / {:.3e}, step {}, v_rms = {:.3e}", d.t, self.t_end, d.step, d.v_rms));
+            self.bar.set_message(format!(
+                "{:.4e} / {:.3e}, step {}, v_rms = {:.3e}",
+                d.t, self.t_end, d.step, d.v_rms
+            ));
         }
         Ok(())
     }

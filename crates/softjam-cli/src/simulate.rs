@@ -1,10 +1,15 @@
 //! `softjam-sim run`: raw arguments → validated plan → run with outputs attached.
 
+use crate::recording;
 use anyhow::{Context, Result};
 use clap::Args;
+use softjam_record::{Recorder, Replay};
 use softjam_sim::config::Cap;
 use softjam_sim::init::{configuration, initial_system};
-use softjam_sim::{Diagnostics, InitKind, Observer, ObserverError, Plan, RunConfig, RunSummary, Schedule};
+use softjam_sim::run::Start;
+use softjam_sim::{
+    Diagnostics, InitKind, Observer, ObserverError, Plan, RunConfig, RunSummary, Schedule, System,
+};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -61,7 +66,8 @@ impl Overrides {
     pub fn resolve(&self) -> Result<Plan> {
         let mut c = match &self.config {
             Some(p) => {
-                let text = std::fs::read_to_string(p).with_context(|| format!("cannot read config {}", p.display()))?;
+                let text = std::fs::read_to_string(p)
+                    .with_context(|| format!("cannot read config {}", p.display()))?;
                 RunConfig::from_toml(&text).with_context(|| format!("in config {}", p.display()))?
             }
             None => RunConfig::default(),
@@ -111,7 +117,9 @@ pub struct CsvDiagnostics<W: Write> {
 impl<W: Write> CsvDiagnostics<W> {
     pub fn new(w: W) -> Result<Self> {
         let mut out = csv::Writer::from_writer(w);
-        out.write_record(["step", "t", "dt", "V", "v_rms", "v_max", "dV_dt", "z", "rebuilds"])?;
+        out.write_record([
+            "step", "t", "dt", "V", "v_rms", "v_max", "dV_dt", "z", "rebuilds",
+        ])?;
         Ok(Self { out })
     }
 
@@ -142,16 +150,33 @@ pub struct Outcome {
     pub summary: RunSummary,
     pub n: usize,
     pub wall_s: f64,
+    /// Steps taken in this process (a resumed run counts from its checkpoint).
+    pub steps_run: u64,
 }
 
 impl Outcome {
     pub fn particle_steps_per_s(&self) -> f64 {
-        self.n as f64 * self.summary.steps as f64 / self.wall_s
+        self.n as f64 * self.steps_run as f64 / self.wall_s
     }
 }
 
-/// Builds the initial state (every input error surfaces here, before `out` is created), then runs.
-pub fn run_plan(plan: &Plan, out: Option<&Path>, quiet: bool, stop: Arc<AtomicBool>) -> Result<Outcome> {
+/// Where a run writes.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Outputs<'a> {
+    /// The MCAP recording.
+    pub mcap: Option<&'a Path>,
+    /// Per-step diagnostics as CSV as well.
+    pub csv: Option<&'a Path>,
+}
+
+/// Builds the initial state (every input error surfaces here, before any output exists), then
+/// runs and records.
+pub fn run_plan(
+    plan: &Plan,
+    out: Outputs<'_>,
+    quiet: bool,
+    stop: Arc<AtomicBool>,
+) -> Result<Outcome> {
     match plan.dim {
         2 => run_dim::<2>(plan, out, quiet, stop),
         3 => run_dim::<3>(plan, out, quiet, stop),
@@ -159,30 +184,162 @@ pub fn run_plan(plan: &Plan, out: Option<&Path>, quiet: bool, stop: Arc<AtomicBo
     }
 }
 
-fn run_dim<const D: usize>(plan: &Plan, out: Option<&Path>, quiet: bool, stop: Arc<AtomicBool>) -> Result<Outcome> {
+fn run_dim<const D: usize>(
+    plan: &Plan,
+    out: Outputs<'_>,
+    quiet: bool,
+    stop: Arc<AtomicBool>,
+) -> Result<Outcome> {
     let conf = configuration::<D>(plan)?;
     let mut sys = initial_system(plan, &conf)?;
     let schedule = frame_schedule(plan);
-    let mut progress = crate::progress::Progress::new(plan.config.t_end, quiet);
-    let mut csv = match out {
+    let recorder = match out.mcap {
         Some(p) => {
-            let f = std::fs::File::create(p).with_context(|| format!("cannot create {}", p.display()))?;
+            let header = recording::run_header(plan, conf.box_side, &conf.radii, &schedule);
+            Some(Recorder::<D>::create(
+                p,
+                &header,
+                &recording::record_options(&plan.config)?,
+            )?)
+        }
+        None => None,
+    };
+    drive(
+        plan,
+        &mut sys,
+        &schedule,
+        recorder,
+        out.csv,
+        quiet,
+        stop,
+        Start::default(),
+    )
+}
+
+/// Runs `sys` from `start` with the recorder, CSV and progress bar attached, and closes them.
+#[allow(clippy::too_many_arguments)]
+fn drive<const D: usize>(
+    plan: &Plan,
+    sys: &mut System<D>,
+    schedule: &Schedule,
+    mut recorder: Option<Recorder<D>>,
+    csv_path: Option<&Path>,
+    quiet: bool,
+    stop: Arc<AtomicBool>,
+    start: Start,
+) -> Result<Outcome> {
+    let mut progress = crate::progress::Progress::new(plan.config.t_end, quiet);
+    let mut csv = match csv_path {
+        Some(p) => {
+            let f = std::fs::File::create(p)
+                .with_context(|| format!("cannot create {}", p.display()))?;
             Some(CsvDiagnostics::new(std::io::BufWriter::new(f))?)
         }
         None => None,
     };
-    let start = Instant::now();
+    let t0 = Instant::now();
     let summary = {
-        let mut obs: Vec<&mut dyn Observer<D>> = vec![&mut progress];
+        let mut obs: Vec<&mut dyn Observer<D>> = Vec::new();
+        if let Some(r) = recorder.as_mut() {
+            obs.push(r);
+        }
         if let Some(c) = csv.as_mut() {
             obs.push(c);
         }
-        softjam_sim::run(plan, &mut sys, &schedule, &mut obs, &stop, softjam_sim::run::Start::default())
+        obs.push(&mut progress);
+        softjam_sim::run(plan, sys, schedule, &mut obs, &stop, start)
     };
-    let wall_s = start.elapsed().as_secs_f64();
+    let wall_s = t0.elapsed().as_secs_f64();
     progress.finish();
-    if let Some(c) = csv {
-        c.finish().context("cannot finish the diagnostics file")?;
+    // Close the outputs even when the run failed, then report the first error.
+    let rec = recorder.map(|r| r.finish());
+    let csv_done = csv.map(|c| c.finish());
+    let summary = summary?;
+    if let Some(r) = rec {
+        r.context("the recording could not be finished")?;
     }
-    Ok(Outcome { summary: summary?, n: sys.len(), wall_s })
+    if let Some(c) = csv_done {
+        c.context("cannot finish the diagnostics file")?;
+    }
+    Ok(Outcome {
+        summary,
+        n: sys.len(),
+        wall_s,
+        steps_run: summary.steps - start.step,
+    })
+}
+
+/// `softjam-sim resume`: continues a recording from its last checkpoint, bit for bit as if it
+/// had never stopped. Writes `out`, or rewrites `input` when `out` is absent.
+pub fn resume(
+    input: &Path,
+    out: Option<&Path>,
+    quiet: bool,
+    stop: Arc<AtomicBool>,
+) -> Result<Outcome> {
+    let r = Replay::open(input)?;
+    match r.dim() {
+        2 => resume_dim::<2>(r, input, out, quiet, stop),
+        3 => resume_dim::<3>(r, input, out, quiet, stop),
+        d => anyhow::bail!("{} records d = {d}", input.display()),
+    }
+}
+
+fn resume_dim<const D: usize>(
+    r: Replay,
+    input: &Path,
+    out: Option<&Path>,
+    quiet: bool,
+    stop: Arc<AtomicBool>,
+) -> Result<Outcome> {
+    let plan = recording::plan_of(&r)?;
+    let cp = r.last_checkpoint::<D>()?.ok_or_else(|| {
+        anyhow::anyhow!(
+            "{} holds no checkpoint to resume from (checkpoints come every record.checkpoint_every_steps = {} steps and on Ctrl-C or SIGTERM)",
+            input.display(),
+            plan.config.record.checkpoint_every_steps
+        )
+    })?;
+    anyhow::ensure!(
+        cp.step <= u32::MAX as u64,
+        "resume supports runs of fewer than 2^32 steps"
+    );
+    let target = out.unwrap_or(input);
+    let partial = recording::partial_path(target);
+    let schedule = frame_schedule(&plan);
+    let rec = Recorder::<D>::create(
+        &partial,
+        r.header(),
+        &recording::record_options(&plan.config)?,
+    )?;
+    // Keep what the uninterrupted run had written before the checkpoint's step, and the
+    // checkpoint itself when it was a scheduled one.
+    let every = plan.config.record.checkpoint_every_steps;
+    let s = cp.step as u32;
+    let scheduled = every > 0 && cp.step % every == 0;
+    let (copied, _) = recording::copy_messages(&r, &rec, |m| match m.topic.as_str() {
+        softjam_record::topics::CHECKPOINTS => m.sequence < s || (m.sequence == s && scheduled),
+        _ => m.sequence < s,
+    })?;
+    drop(r);
+    let mut sys = System::restore(&cp)?;
+    if !quiet {
+        eprintln!(
+            "resuming at step {} (t = {:.6e}) after {copied} copied messages",
+            cp.step, cp.t
+        );
+    }
+    let o = drive(
+        &plan,
+        &mut sys,
+        &schedule,
+        Some(rec),
+        None,
+        quiet,
+        stop,
+        Start::from_checkpoint(&cp),
+    )?;
+    std::fs::rename(&partial, target)
+        .with_context(|| format!("cannot move {} to {}", partial.display(), target.display()))?;
+    Ok(o)
 }

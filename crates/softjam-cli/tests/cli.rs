@@ -19,13 +19,22 @@ fn run(args: &[&str]) -> Output {
 }
 
 fn assert_rejected(args: &[&str], out: &Path, expect: &[&str]) {
-    let o = bin().args(args).arg("--out").arg(out).arg("--quiet").output().expect("runs");
+    let o = bin()
+        .args(args)
+        .arg("--out")
+        .arg(out)
+        .arg("--csv")
+        .arg(out.with_extension("csv"))
+        .arg("--quiet")
+        .output()
+        .expect("runs");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "{args:?} should fail");
     for e in expect {
         assert!(err.contains(e), "{args:?}: expected {e:?} in {err}");
     }
     assert!(!out.exists(), "{args:?} left {} behind", out.display());
+    assert!(!out.with_extension("csv").exists(), "{args:?} left a CSV behind");
     assert!(!err.contains("panicked"), "{err}");
 }
 
@@ -33,40 +42,79 @@ fn assert_rejected(args: &[&str], out: &Path, expect: &[&str]) {
 fn a_small_run_prints_its_summary_and_writes_diagnostics() {
     let d = tmp("ok");
     let out = d.join("run.csv");
-    let o = bin().args(["run", "--n", "256", "--t-end", "5", "--quiet", "--out"]).arg(&out).output().expect("runs");
+    let rec = d.join("run.mcap");
+    let o = bin()
+        .args(["run", "--n", "256", "--t-end", "5", "--quiet", "--csv"])
+        .arg(&out)
+        .arg("--out")
+        .arg(&rec)
+        .output()
+        .expect("runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let stdout = String::from_utf8_lossy(&o.stdout);
-    assert!(stdout.contains("particle-steps/s") && stdout.contains("reached t_end"), "{stdout}");
+    assert!(
+        stdout.contains("particle-steps/s") && stdout.contains("reached t_end"),
+        "{stdout}"
+    );
     let text = std::fs::read_to_string(&out).expect("diagnostics");
     let last = text.lines().last().expect("rows");
-    assert!(last.split(',').nth(1).is_some_and(|t| t.parse::<f64>() == Ok(5.0)), "{last}");
+    assert!(
+        last.split(',')
+            .nth(1)
+            .is_some_and(|t| t.parse::<f64>() == Ok(5.0)),
+        "{last}"
+    );
 }
 
 #[test]
 fn bad_input_names_the_field_and_leaves_nothing() {
     let d = tmp("bad");
-    let out = d.join("never.csv");
+    let out = d.join("never.mcap");
     assert_rejected(&["run", "--n", "7"], &out, &["`n` = 7", "even"]);
     assert_rejected(&["run", "--n", "0"], &out, &["`n` = 0"]);
     assert_rejected(&["run", "--phi", "0"], &out, &["`phi` = 0", "(0, 2]"]);
     assert_rejected(&["run", "--phi", "-0.5"], &out, &["`phi` = -0.5"]);
     assert_rejected(&["run", "--dim", "4"], &out, &["`dim` = 4", "2 or 3"]);
     assert_rejected(&["run", "--a", "0"], &out, &["`a` = 0", "positive"]);
-    assert_rejected(&["run", "--t-end", "-1"], &out, &["`t_end` = -1", "positive"]);
+    assert_rejected(
+        &["run", "--t-end", "-1"],
+        &out,
+        &["`t_end` = -1", "positive"],
+    );
     assert_rejected(&["run", "--dt-max", "fast"], &out, &["`dt_max`", "none"]);
     // φ beyond what the box can hold: L would be smaller than twice the neighbour cutoff.
-    assert_rejected(&["run", "--n", "8", "--phi", "1.5"], &out, &["`phi`", "box side L"]);
+    assert_rejected(
+        &["run", "--n", "8", "--phi", "1.5"],
+        &out,
+        &["`phi`", "box side L"],
+    );
     let cfg = d.join("bad.toml");
     std::fs::write(&cfg, "version = 1\nn = 64\ncolour = 3\n").expect("write");
-    assert_rejected(&["run", "--config", cfg.to_str().expect("utf8")], &out, &["colour", "unknown field"]);
+    assert_rejected(
+        &["run", "--config", cfg.to_str().expect("utf8")],
+        &out,
+        &["colour", "unknown field"],
+    );
     let missing = d.join("missing.csv");
-    assert_rejected(&["run", "--init", missing.to_str().expect("utf8")], &out, &["init file", "missing.csv"]);
+    assert_rejected(
+        &["run", "--init", missing.to_str().expect("utf8")],
+        &out,
+        &["init file", "missing.csv"],
+    );
     let broken = d.join("broken.csv");
     std::fs::write(&broken, "x,y,radius\n1,2,1\n3,oops,1\n").expect("write");
-    assert_rejected(&["run", "--init", broken.to_str().expect("utf8")], &out, &["row 3", "`y`", "oops"]);
+    assert_rejected(
+        &["run", "--init", broken.to_str().expect("utf8")],
+        &out,
+        &["row 3", "`y`", "oops"],
+    );
     let noradius = d.join("noradius.csv");
     std::fs::write(&noradius, "x,y\n1,2\n3,4\n").expect("write");
-    assert_rejected(&["run", "--init", noradius.to_str().expect("utf8")], &out, &["no column `radius`"]);
+    assert_rejected(
+        &["run", "--init", noradius.to_str().expect("utf8")],
+        &out,
+        &["no column `radius`"],
+    );
 }
 
 #[test]
@@ -79,23 +127,45 @@ fn a_configuration_from_a_file_relaxes() {
     let o = bin()
         .args(["run", "--box", "12", "--t-end", "50", "--quiet", "--init"])
         .arg(&init)
-        .arg("--out")
+        .arg("--csv")
         .arg(&out)
         .output()
         .expect("runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&out).expect("diagnostics");
-    let energy = |line: &str| line.split(',').nth(3).and_then(|v| v.parse::<f64>().ok()).expect("V column");
+    let energy = |line: &str| {
+        line.split(',')
+            .nth(3)
+            .and_then(|v| v.parse::<f64>().ok())
+            .expect("V column")
+    };
     let lines: Vec<&str> = text.lines().skip(1).collect();
     assert!(energy(lines[0]) > 0.01, "starts overlapping");
-    assert!(energy(lines[lines.len() - 1]) < 1e-3 * energy(lines[0]), "relaxes");
+    assert!(
+        energy(lines[lines.len() - 1]) < 1e-3 * energy(lines[0]),
+        "relaxes"
+    );
 }
 
 #[test]
 fn help_lists_the_overrides() {
     let o = run(&["run", "--help"]);
     let s = String::from_utf8_lossy(&o.stdout);
-    for flag in ["--dim", "--n", "--phi", "--seed", "--a", "--dt", "--t-end", "--steps", "--dt-max", "--skin", "--init", "--threads", "--quiet"] {
+    for flag in [
+        "--dim",
+        "--n",
+        "--phi",
+        "--seed",
+        "--a",
+        "--dt",
+        "--t-end",
+        "--steps",
+        "--dt-max",
+        "--skin",
+        "--init",
+        "--threads",
+        "--quiet",
+    ] {
         assert!(s.contains(flag), "missing {flag}");
     }
 }

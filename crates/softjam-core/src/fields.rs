@@ -23,7 +23,11 @@ pub struct ForceSums {
 
 /// 1/D_ij for every pair of the half list, in pair-id order; recomputed after each list build
 /// so the force pass needs no division by D.
-pub fn pair_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D>, out: &mut Vec<f64>) {
+pub fn pair_inverse_diameters<const D: usize>(
+    radii: &[f64],
+    list: &VerletList<D>,
+    out: &mut Vec<f64>,
+) {
     crate::fill_exact(out, list.half_pairs(), 0.0);
     let n = radii.len();
     for_each_chunk_of_pairs(list, n, out, |c, piece| {
@@ -39,22 +43,40 @@ pub fn pair_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D
 
 /// Runs `f(chunk, pair slice)` in parallel over chunks of particles, each with the part of a
 /// per-pair buffer that holds its half rows.
-fn for_each_chunk_of_pairs<const D: usize, T, R, F>(list: &VerletList<D>, n: usize, buf: &mut [T], f: F) -> Vec<R>
+fn for_each_chunk_of_pairs<const D: usize, T, R, F>(
+    list: &VerletList<D>,
+    n: usize,
+    buf: &mut [T],
+    f: F,
+) -> Vec<R>
 where
     T: Send,
     R: Send,
     F: Fn(usize, &mut [T]) -> R + Sync,
 {
-    split_by_chunk(list, n, buf).into_iter().enumerate().collect::<Vec<_>>().into_par_iter().map(|(c, p)| f(c, p)).collect()
+    split_by_chunk(list, n, buf)
+        .into_iter()
+        .enumerate()
+        .collect::<Vec<_>>()
+        .into_par_iter()
+        .map(|(c, p)| f(c, p))
+        .collect()
 }
 
 /// The per-pair buffer cut at the half-row boundaries of each chunk of particles.
-fn split_by_chunk<'a, const D: usize, T>(list: &VerletList<D>, n: usize, buf: &'a mut [T]) -> Vec<&'a mut [T]> {
+fn split_by_chunk<'a, const D: usize, T>(
+    list: &VerletList<D>,
+    n: usize,
+    buf: &'a mut [T],
+) -> Vec<&'a mut [T]> {
     let chunks = n.div_ceil(CHUNK);
     let mut pieces = Vec::with_capacity(chunks);
     let mut rest = buf;
     for c in 0..chunks {
-        let (lo, hi) = (list.half_offset(c * CHUNK), list.half_offset(((c + 1) * CHUNK).min(n)));
+        let (lo, hi) = (
+            list.half_offset(c * CHUNK),
+            list.half_offset(((c + 1) * CHUNK).min(n)),
+        );
         let (head, tail) = rest.split_at_mut(hi - lo);
         pieces.push(head);
         rest = tail;
@@ -104,7 +126,10 @@ pub fn force_pass<const D: usize, P: PairPotential>(
             // One flat loop over the chunk's pairs: no per-particle inner loop whose varying
             // length the branch predictor would miss.
             let lo = list.half_offset(c * CHUNK);
-            let (firsts, seconds) = (&list.pair_firsts()[lo..lo + w.len()], &list.pair_seconds()[lo..lo + w.len()]);
+            let (firsts, seconds) = (
+                &list.pair_firsts()[lo..lo + w.len()],
+                &list.pair_seconds()[lo..lo + w.len()],
+            );
             for (k, (&i, &j)) in firsts.iter().zip(seconds).enumerate() {
                 let d = bx.delta(&pos[i as usize], &pos[j as usize]);
                 w[k] = crate::dot(&d, &d);
@@ -209,7 +234,12 @@ pub fn energy_rates<const D: usize, P: PairPotential>(
 }
 
 /// Total energy Σ_pairs V_ij by brute force over all pairs: the reference for tests.
-pub fn energy_brute_force<const D: usize, P: PairPotential>(pot: &P, pos: &[Vector<D>], radii: &[f64], bx: &PeriodicBox<D>) -> f64 {
+pub fn energy_brute_force<const D: usize, P: PairPotential>(
+    pot: &P,
+    pos: &[Vector<D>],
+    radii: &[f64],
+    bx: &PeriodicBox<D>,
+) -> f64 {
     let mut e = 0.0;
     for i in 0..pos.len() {
         for j in i + 1..pos.len() {

@@ -14,7 +14,9 @@ pub fn ball_volume(d: usize, r: f64) -> f64 {
 
 /// Radii of the bidisperse mixture: the first N/2 small (R = 1), the rest large (R = 1.4).
 pub fn species_radii(n: usize) -> Vec<f64> {
-    (0..n).map(|i| if i < n / 2 { R_SMALL } else { R_LARGE }).collect()
+    (0..n)
+        .map(|i| if i < n / 2 { R_SMALL } else { R_LARGE })
+        .collect()
 }
 
 /// Box side L with Σ v_d(R_i) / L^d = φ.

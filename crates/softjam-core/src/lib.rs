@@ -2,20 +2,20 @@
 //! (`shared/docs/MODEL.md`). No I/O and no integrator: the analysis side links this crate alone.
 
 pub mod fields;
-pub mod record_types;
 pub mod frame;
 pub mod geometry;
 pub mod neighbour;
 pub mod pbc;
 pub mod potential;
+pub mod record_types;
 pub mod rng;
 
 pub use frame::Frame;
-pub use record_types::{Checkpoint, Diagnostics, Observer, ObserverError};
 pub use geometry::{box_length, species_radii, R_LARGE, R_SMALL};
 pub use neighbour::{NeighbourError, VerletList};
 pub use pbc::PeriodicBox;
 pub use potential::{Harmonic, PairPotential};
+pub use record_types::{Checkpoint, Diagnostics, Observer, ObserverError};
 
 /// A position or velocity in d dimensions.
 pub type Vector<const D: usize> = [f64; D];

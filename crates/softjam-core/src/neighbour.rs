@@ -56,7 +56,11 @@ impl<const D: usize> Grid<D> {
             .filter(|o| o.iter().rev().find(|&&x| x != 0).is_some_and(|&x| x > 0))
             .collect();
         let width = bx.side() / nc as f64;
-        Self { nc, inv_width: 1.0 / width, forward }
+        Self {
+            nc,
+            inv_width: 1.0 / width,
+            forward,
+        }
     }
 
     fn cells(&self) -> usize {
@@ -145,7 +149,10 @@ pub struct VerletList<const D: usize> {
 
 impl<const D: usize> VerletList<D> {
     pub fn new(skin: f64) -> Self {
-        Self { skin, ..Self::default() }
+        Self {
+            skin,
+            ..Self::default()
+        }
     }
 
     pub fn skin(&self) -> f64 {
@@ -230,7 +237,11 @@ impl<const D: usize> VerletList<D> {
 
     /// Heap bytes held by the list.
     pub fn bytes(&self) -> usize {
-        4 * (self.hstart.capacity() + self.half.capacity() + self.half_first.capacity() + self.fstart.capacity() + self.full_pair.capacity())
+        4 * (self.hstart.capacity()
+            + self.half.capacity()
+            + self.half_first.capacity()
+            + self.fstart.capacity()
+            + self.full_pair.capacity())
             + self.x_build.capacity() * 8 * D
     }
 
@@ -244,12 +255,21 @@ impl<const D: usize> VerletList<D> {
         if bx.side() > 2.0 * cutoff {
             Ok(())
         } else {
-            Err(NeighbourError::BoxTooSmall { l: bx.side(), cutoff, min: 2.0 * cutoff })
+            Err(NeighbourError::BoxTooSmall {
+                l: bx.side(),
+                cutoff,
+                min: 2.0 * cutoff,
+            })
         }
     }
 
     /// Builds the list of pairs with r < R_i + R_j + skin.
-    pub fn build(&mut self, pos: &[Vector<D>], radii: &[f64], bx: &PeriodicBox<D>) -> Result<(), NeighbourError> {
+    pub fn build(
+        &mut self,
+        pos: &[Vector<D>],
+        radii: &[f64],
+        bx: &PeriodicBox<D>,
+    ) -> Result<(), NeighbourError> {
         let skin = self.skin;
         let cutoff = Self::contact_cutoff(radii, skin);
         self.build_with(pos, bx, cutoff, |i, j| {
@@ -259,7 +279,13 @@ impl<const D: usize> VerletList<D> {
     }
 
     /// Builds the list of pairs with r² < `cut2(i, j)`, where no pair cutoff exceeds `cutoff`.
-    pub fn build_with<F>(&mut self, pos: &[Vector<D>], bx: &PeriodicBox<D>, cutoff: f64, cut2: F) -> Result<(), NeighbourError>
+    pub fn build_with<F>(
+        &mut self,
+        pos: &[Vector<D>],
+        bx: &PeriodicBox<D>,
+        cutoff: f64,
+        cut2: F,
+    ) -> Result<(), NeighbourError>
     where
         F: Fn(usize, usize) -> f64 + Sync,
     {
@@ -309,7 +335,8 @@ impl<const D: usize> VerletList<D> {
                         list.extend(own.iter().copied().filter(|&j| close(i, j as usize)));
                         let m = grid.forward_stencil(&grid.coords(&pos[i]), &mut st);
                         for &cell in &st[..m] {
-                            let other = &items[cell_start[cell] as usize..cell_start[cell + 1] as usize];
+                            let other =
+                                &items[cell_start[cell] as usize..cell_start[cell + 1] as usize];
                             list.extend(other.iter().copied().filter(|&j| close(i, j as usize)));
                         }
                         counts.push((list.len() - before) as u32);
@@ -392,12 +419,17 @@ impl<const D: usize> VerletList<D> {
 
     /// True when some particle moved more than half the skin since the last build.
     pub fn is_stale(&self, pos: &[Vector<D>], bx: &PeriodicBox<D>) -> bool {
-        self.x_build.len() != pos.len() || self.max_displacement2(pos, bx) > 0.25 * self.skin * self.skin
+        self.x_build.len() != pos.len()
+            || self.max_displacement2(pos, bx) > 0.25 * self.skin * self.skin
     }
 }
 
 /// All pairs j ≠ i with r² < cut2(i, j) by brute force, each row sorted: the reference for tests.
-pub fn brute_force<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, cut2: impl Fn(usize, usize) -> f64) -> Vec<Vec<u32>> {
+pub fn brute_force<const D: usize>(
+    pos: &[Vector<D>],
+    bx: &PeriodicBox<D>,
+    cut2: impl Fn(usize, usize) -> f64,
+) -> Vec<Vec<u32>> {
     (0..pos.len())
         .map(|i| {
             (0..pos.len())

@@ -9,7 +9,10 @@ pub struct PeriodicBox<const D: usize> {
 
 impl<const D: usize> PeriodicBox<D> {
     pub fn new(l: f64) -> Self {
-        assert!(l > 0.0 && l.is_finite(), "box side must be positive and finite");
+        assert!(
+            l > 0.0 && l.is_finite(),
+            "box side must be positive and finite"
+        );
         Self { l, half: 0.5 * l }
     }
 

@@ -54,4 +54,3 @@ pub trait Observer<const D: usize> {
         Ok(())
     }
 }
-

@@ -49,7 +49,9 @@ mod tests {
     #[test]
     fn uniform_has_the_right_moments() {
         let n = 200_000;
-        let xs: Vec<f64> = (0..n).map(|i| uniform(7, Purpose::InitialPosition, 0, i)).collect();
+        let xs: Vec<f64> = (0..n)
+            .map(|i| uniform(7, Purpose::InitialPosition, 0, i))
+            .collect();
         let mean = xs.iter().sum::<f64>() / n as f64;
         let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n as f64;
         // Standard errors: 0.29/√n ≈ 6.5e-4 for the mean, ≈ 1.9e-4 for the variance.
@@ -71,7 +73,13 @@ mod tests {
         let m = s / (2 * n) as f64;
         let v = s2 / (2 * n) as f64 - m * m;
         assert!(m.abs() < 0.02 && (v - 1.0).abs() < 0.02, "mean {m} var {v}");
-        assert_ne!(bits(1, Purpose::ThermalNoise, 0, 0), bits(1, Purpose::ThermalNoise, 1, 0));
-        assert_ne!(bits(1, Purpose::ThermalNoise, 0, 0), bits(2, Purpose::ThermalNoise, 0, 0));
+        assert_ne!(
+            bits(1, Purpose::ThermalNoise, 0, 0),
+            bits(1, Purpose::ThermalNoise, 1, 0)
+        );
+        assert_ne!(
+            bits(1, Purpose::ThermalNoise, 0, 0),
+            bits(2, Purpose::ThermalNoise, 0, 0)
+        );
     }
 }

@@ -6,7 +6,11 @@ use softjam_core::neighbour::brute_force;
 use softjam_core::rng::{uniform, Purpose};
 use softjam_core::{box_length, species_radii, Harmonic, PeriodicBox, Vector, VerletList};
 
-fn random_config<const D: usize>(n: usize, phi: f64, seed: u64) -> (Vec<Vector<D>>, Vec<f64>, PeriodicBox<D>) {
+fn random_config<const D: usize>(
+    n: usize,
+    phi: f64,
+    seed: u64,
+) -> (Vec<Vector<D>>, Vec<f64>, PeriodicBox<D>) {
     let radii = species_radii(n);
     let bx = PeriodicBox::<D>::new(box_length(D, &radii, phi));
     let pos = (0..n)
@@ -21,7 +25,12 @@ fn random_config<const D: usize>(n: usize, phi: f64, seed: u64) -> (Vec<Vector<D
     (pos, radii, bx)
 }
 
-fn list<const D: usize>(pos: &[Vector<D>], radii: &[f64], bx: &PeriodicBox<D>, skin: f64) -> VerletList<D> {
+fn list<const D: usize>(
+    pos: &[Vector<D>],
+    radii: &[f64],
+    bx: &PeriodicBox<D>,
+    skin: f64,
+) -> VerletList<D> {
     let mut l = VerletList::new(skin);
     l.build(pos, radii, bx).expect("box is large enough");
     l
@@ -33,10 +42,27 @@ fn force_is_minus_gradient<const D: usize>(n: usize, phi: f64) {
     let mut f = vec![[0.0; D]; n];
     let mut inv_d = Vec::new();
     softjam_core::fields::pair_inverse_diameters(&radii, &l, &mut inv_d);
-    let sums = force_pass(&Harmonic, &pos, &l, &inv_d, &bx, &mut f, &mut Default::default());
+    let sums = force_pass(
+        &Harmonic,
+        &pos,
+        &l,
+        &inv_d,
+        &bx,
+        &mut f,
+        &mut Default::default(),
+    );
     let e0 = energy_brute_force(&Harmonic, &pos, &radii, &bx);
-    assert!((sums.energy - e0).abs() <= 1e-12 * e0, "energy {} vs brute force {}", sums.energy, e0);
-    assert!(sums.contacts > n as u64, "configuration should overlap, got {} contacts", sums.contacts);
+    assert!(
+        (sums.energy - e0).abs() <= 1e-12 * e0,
+        "energy {} vs brute force {}",
+        sums.energy,
+        e0
+    );
+    assert!(
+        sums.contacts > n as u64,
+        "configuration should overlap, got {} contacts",
+        sums.contacts
+    );
     let h = 1e-6;
     let mut worst: f64 = 0.0;
     for i in (0..n).step_by(7) {
@@ -167,7 +193,11 @@ fn energy_rate_is_finite_difference<const D: usize>(phi: f64) {
     let (ep, em) = (shifted(h), shifted(-h));
     for i in 0..n {
         let fd = (ep[i] - em[i]) / (2.0 * h);
-        assert!((fd - rates[i]).abs() < 1e-6, "particle {i}: {fd} vs {}", rates[i]);
+        assert!(
+            (fd - rates[i]).abs() < 1e-6,
+            "particle {i}: {fd} vs {}",
+            rates[i]
+        );
     }
 }
 

@@ -12,7 +12,13 @@ pub struct FailStop<W> {
 impl<W> FailStop<W> {
     pub fn new(inner: W) -> (Self, Arc<Mutex<Option<String>>>) {
         let failed = Arc::new(Mutex::new(None));
-        (Self { inner, failed: failed.clone() }, failed)
+        (
+            Self {
+                inner,
+                failed: failed.clone(),
+            },
+            failed,
+        )
     }
 
     pub fn get_mut(&mut self) -> &mut W {
@@ -22,7 +28,9 @@ impl<W> FailStop<W> {
     fn check(&self) -> io::Result<()> {
         match self.failed.lock().map(|g| g.clone()) {
             Ok(None) => Ok(()),
-            Ok(Some(e)) => Err(io::Error::other(format!("writer stopped after an earlier error: {e}"))),
+            Ok(Some(e)) => Err(io::Error::other(format!(
+                "writer stopped after an earlier error: {e}"
+            ))),
             Err(_) => Err(io::Error::other("writer state poisoned")),
         }
     }

@@ -13,9 +13,15 @@ pub use replay::{Replay, ReplayError, Sample};
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     #[error("cannot write the recording {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("MCAP writer failed on {path}: {source}")]
-    Mcap { path: String, source: mcap::McapError },
+    Mcap {
+        path: String,
+        source: mcap::McapError,
+    },
     #[error("the recorder thread stopped after an earlier error: {0}")]
     Stopped(String),
 }

@@ -30,7 +30,9 @@ impl std::str::FromStr for Compression {
             "zstd" => Ok(Self::Zstd),
             "lz4" => Ok(Self::Lz4),
             "none" => Ok(Self::None),
-            _ => Err(format!("compression `{s}`: allowed are `zstd`, `lz4`, `none`")),
+            _ => Err(format!(
+                "compression `{s}`: allowed are `zstd`, `lz4`, `none`"
+            )),
         }
     }
 }
@@ -50,7 +52,13 @@ pub struct RecordOptions {
 
 impl Default for RecordOptions {
     fn default() -> Self {
-        Self { compression: Compression::Zstd, chunk_size: 4 << 20, flush_every: Duration::from_secs(2), f32_velocities: false, frames_in_flight: 2 }
+        Self {
+            compression: Compression::Zstd,
+            chunk_size: 4 << 20,
+            flush_every: Duration::from_secs(2),
+            f32_velocities: false,
+            frames_in_flight: 2,
+        }
     }
 }
 
@@ -71,7 +79,12 @@ enum Job<const D: usize> {
     Checkpoint(Box<Checkpoint<D>>),
     Tracers(wire::TracerSample),
     /// An already encoded message, copied from another recording (resume, recover).
-    Raw { topic: String, log_time: u64, sequence: u32, data: Vec<u8> },
+    Raw {
+        topic: String,
+        log_time: u64,
+        sequence: u32,
+        data: Vec<u8>,
+    },
 }
 
 type Throttle = Arc<(Mutex<usize>, Condvar)>;
@@ -87,8 +100,15 @@ pub struct Recorder<const D: usize> {
 
 impl<const D: usize> Recorder<D> {
     /// Creates the file and writes the schemas, channels, the header message and metadata.
-    pub fn create(path: &Path, header: &wire::RunHeader, opts: &RecordOptions) -> Result<Self, RecordError> {
-        let file = File::create(path).map_err(|source| RecordError::Io { path: path.display().to_string(), source })?;
+    pub fn create(
+        path: &Path,
+        header: &wire::RunHeader,
+        opts: &RecordOptions,
+    ) -> Result<Self, RecordError> {
+        let file = File::create(path).map_err(|source| RecordError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
         let (sink, failed) = FailStop::new(BufWriter::with_capacity(1 << 20, file));
         let compression = match opts.compression {
             Compression::Zstd => Some(mcap::Compression::Zstd),
@@ -96,7 +116,10 @@ impl<const D: usize> Recorder<D> {
             Compression::None => None,
         };
         let p = path.display().to_string();
-        let mcap_err = |source| RecordError::Mcap { path: p.clone(), source };
+        let mcap_err = |source| RecordError::Mcap {
+            path: p.clone(),
+            source,
+        };
         let mut w = mcap::WriteOptions::new()
             .compression(compression)
             .chunk_size(Some(opts.chunk_size))
@@ -111,31 +134,69 @@ impl<const D: usize> Recorder<D> {
             (topics::TRACERS, names::TRACERS),
             (topics::CHECKPOINTS, names::CHECKPOINT),
         ] {
-            let sid = w.add_schema(schema, "protobuf", FILE_DESCRIPTOR_SET).map_err(mcap_err)?;
-            let cid = w.add_channel(sid, topic, "protobuf", &BTreeMap::new()).map_err(mcap_err)?;
+            let sid = w
+                .add_schema(schema, "protobuf", FILE_DESCRIPTOR_SET)
+                .map_err(mcap_err)?;
+            let cid = w
+                .add_channel(sid, topic, "protobuf", &BTreeMap::new())
+                .map_err(mcap_err)?;
             channels.insert(topic.to_string(), cid);
         }
-        w.write_metadata(&Metadata { name: topics::HEADER_METADATA.into(), metadata: header_metadata(header) }).map_err(mcap_err)?;
+        w.write_metadata(&Metadata {
+            name: topics::HEADER_METADATA.into(),
+            metadata: header_metadata(header),
+        })
+        .map_err(mcap_err)?;
         let t0 = log_time(header.t_start);
-        let hdr = MessageHeader { channel_id: channels[topics::HEADER], sequence: 0, log_time: t0, publish_time: t0 };
-        w.write_to_known_channel(&hdr, &header.encode_to_vec()).map_err(mcap_err)?;
+        let hdr = MessageHeader {
+            channel_id: channels[topics::HEADER],
+            sequence: 0,
+            log_time: t0,
+            publish_time: t0,
+        };
+        w.write_to_known_channel(&hdr, &header.encode_to_vec())
+            .map_err(mcap_err)?;
         let (tx, rx) = sync_channel(4096);
         let frames: Throttle = Arc::new((Mutex::new(0), Condvar::new()));
-        let ctx = Thread { w: Some(w), channels, path: path.to_path_buf(), opts: opts.clone(), frames: frames.clone(), failed: failed.clone() };
+        let ctx = Thread {
+            w: Some(w),
+            channels,
+            path: path.to_path_buf(),
+            opts: opts.clone(),
+            frames: frames.clone(),
+            failed: failed.clone(),
+        };
         let handle = std::thread::Builder::new()
             .name("softjam-recorder".into())
             .spawn(move || ctx.run(rx))
-            .map_err(|source| RecordError::Io { path: path.display().to_string(), source })?;
-        Ok(Self { tx: Some(tx), handle: Some(handle), failed, frames, max_frames: opts.frames_in_flight.max(1) })
+            .map_err(|source| RecordError::Io {
+                path: path.display().to_string(),
+                source,
+            })?;
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+            failed,
+            frames,
+            max_frames: opts.frames_in_flight.max(1),
+        })
     }
 
     fn send(&self, job: Job<D>) -> Result<(), RecordError> {
-        let tx = self.tx.as_ref().ok_or_else(|| RecordError::Stopped("recorder already finished".into()))?;
+        let tx = self
+            .tx
+            .as_ref()
+            .ok_or_else(|| RecordError::Stopped("recorder already finished".into()))?;
         tx.send(job).map_err(|_| self.stopped())
     }
 
     fn stopped(&self) -> RecordError {
-        let why = self.failed.lock().ok().and_then(|g| g.clone()).unwrap_or_else(|| "writer thread ended".into());
+        let why = self
+            .failed
+            .lock()
+            .ok()
+            .and_then(|g| g.clone())
+            .unwrap_or_else(|| "writer thread ended".into());
         RecordError::Stopped(why)
     }
 
@@ -147,7 +208,9 @@ impl<const D: usize> Recorder<D> {
         let (lock, cv) = &*self.frames;
         let mut n = lock.lock().map_err(|_| self.stopped())?;
         while *n >= self.max_frames {
-            let (g, _) = cv.wait_timeout(n, Duration::from_millis(50)).map_err(|_| self.stopped())?;
+            let (g, _) = cv
+                .wait_timeout(n, Duration::from_millis(50))
+                .map_err(|_| self.stopped())?;
             n = g;
             if self.failed.lock().map(|g| g.is_some()).unwrap_or(true) {
                 return Err(self.stopped());
@@ -167,8 +230,19 @@ impl<const D: usize> Recorder<D> {
     }
 
     /// Copies an encoded message from another recording.
-    pub fn raw(&self, topic: &str, log_time: u64, sequence: u32, data: Vec<u8>) -> Result<(), RecordError> {
-        self.send(Job::Raw { topic: topic.to_string(), log_time, sequence, data })
+    pub fn raw(
+        &self,
+        topic: &str,
+        log_time: u64,
+        sequence: u32,
+        data: Vec<u8>,
+    ) -> Result<(), RecordError> {
+        self.send(Job::Raw {
+            topic: topic.to_string(),
+            log_time,
+            sequence,
+            data,
+        })
     }
 
     /// Writes the summary, chunk index and statistics and closes the file.
@@ -242,12 +316,21 @@ impl Thread {
         r
     }
 
-    fn drain<const D: usize>(&mut self, rx: Receiver<Job<D>>) -> Result<RecordSummary, RecordError> {
+    fn drain<const D: usize>(
+        &mut self,
+        rx: Receiver<Job<D>>,
+    ) -> Result<RecordSummary, RecordError> {
         let p = self.path.display().to_string();
-        let mcap_err = |source| RecordError::Mcap { path: p.clone(), source };
+        let mcap_err = |source| RecordError::Mcap {
+            path: p.clone(),
+            source,
+        };
         let mut sum = RecordSummary::default();
         let mut last_flush = Instant::now();
-        let mut w = self.w.take().ok_or_else(|| RecordError::Stopped("writer missing".into()))?;
+        let mut w = self
+            .w
+            .take()
+            .ok_or_else(|| RecordError::Stopped("writer missing".into()))?;
         let mut buf = Vec::new();
         loop {
             // Wake up now and then even without messages, to close chunks on time.
@@ -260,28 +343,48 @@ impl Thread {
                 buf.clear();
                 let (topic, t, seq) = match &job {
                     Job::Diagnostics(d) => {
-                        convert::diagnostics_to_wire(d).encode(&mut buf).map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        convert::diagnostics_to_wire(d)
+                            .encode(&mut buf)
+                            .map_err(|e| RecordError::Stopped(e.to_string()))?;
                         (topics::DIAGNOSTICS, log_time(d.t), d.step as u32)
                     }
                     Job::Frame(f) => {
-                        convert::frame_to_wire(f, self.opts.f32_velocities, None).encode(&mut buf).map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        convert::frame_to_wire(f, self.opts.f32_velocities, None)
+                            .encode(&mut buf)
+                            .map_err(|e| RecordError::Stopped(e.to_string()))?;
                         (topics::FRAMES, log_time(f.t), f.step as u32)
                     }
                     Job::Checkpoint(c) => {
-                        convert::checkpoint_to_wire(c).encode(&mut buf).map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        convert::checkpoint_to_wire(c)
+                            .encode(&mut buf)
+                            .map_err(|e| RecordError::Stopped(e.to_string()))?;
                         (topics::CHECKPOINTS, log_time(c.t), c.step as u32)
                     }
                     Job::Tracers(s) => {
-                        s.encode(&mut buf).map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        s.encode(&mut buf)
+                            .map_err(|e| RecordError::Stopped(e.to_string()))?;
                         (topics::TRACERS, log_time(s.t), s.step as u32)
                     }
-                    Job::Raw { topic, log_time, sequence, data } => {
+                    Job::Raw {
+                        topic,
+                        log_time,
+                        sequence,
+                        data,
+                    } => {
                         buf.extend_from_slice(data);
                         (topic.as_str(), *log_time, *sequence)
                     }
                 };
-                let cid = *self.channels.get(topic).ok_or_else(|| RecordError::Stopped(format!("unknown topic {topic}")))?;
-                let hdr = MessageHeader { channel_id: cid, sequence: seq, log_time: t, publish_time: t };
+                let cid = *self
+                    .channels
+                    .get(topic)
+                    .ok_or_else(|| RecordError::Stopped(format!("unknown topic {topic}")))?;
+                let hdr = MessageHeader {
+                    channel_id: cid,
+                    sequence: seq,
+                    log_time: t,
+                    publish_time: t,
+                };
                 w.write_to_known_channel(&hdr, &buf).map_err(mcap_err)?;
                 sum.messages += 1;
                 sum.message_bytes += buf.len() as u64;
@@ -302,7 +405,10 @@ impl Thread {
         let s = w.finish().map_err(mcap_err)?;
         sum.chunks = s.chunk_indexes.len() as u32;
         let mut sink = w.into_inner();
-        let io_err = |source| RecordError::Io { path: p.clone(), source };
+        let io_err = |source| RecordError::Io {
+            path: p.clone(),
+            source,
+        };
         std::io::Write::flush(&mut sink).map_err(io_err)?;
         sink.get_mut().get_ref().sync_all().map_err(io_err)?;
         sum.bytes_on_disk = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);

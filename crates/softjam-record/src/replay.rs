@@ -13,21 +13,42 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     #[error("cannot read {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path} is not an MCAP recording: {reason}")]
     NotMcap { path: String, reason: String },
     #[error("{path} has no softjam run header (topic /header): not a softjam recording, or cut before its first chunk")]
     NoHeader { path: String },
     #[error("{path} is truncated or corrupt after {messages} readable messages (last readable t = {last_t}): {reason}")]
-    Truncated { path: String, messages: u64, last_t: f64, reason: String },
+    Truncated {
+        path: String,
+        messages: u64,
+        last_t: f64,
+        reason: String,
+    },
     #[error("{path}: a {topic} message (log_time {log_time}) does not decode: {reason}")]
-    Decode { path: String, topic: String, log_time: u64, reason: String },
+    Decode {
+        path: String,
+        topic: String,
+        log_time: u64,
+        reason: String,
+    },
     #[error("{path}: {source}")]
     Wire { path: String, source: WireError },
     #[error("{path} records d = {found}, but d = {expected} was asked for")]
-    Dimension { path: String, expected: usize, found: u32 },
+    Dimension {
+        path: String,
+        expected: usize,
+        found: u32,
+    },
     #[error("{path} has no messages on {topic}{hint}")]
-    MissingTopic { path: String, topic: String, hint: String },
+    MissingTopic {
+        path: String,
+        topic: String,
+        hint: String,
+    },
 }
 
 /// One raw message of the recording, in file (= time) order.
@@ -48,7 +69,10 @@ pub struct Replay {
 }
 
 fn map_file(path: &Path) -> Result<memmap2::Mmap, ReplayError> {
-    let io = |source| ReplayError::Io { path: path.display().to_string(), source };
+    let io = |source| ReplayError::Io {
+        path: path.display().to_string(),
+        source,
+    };
     let file = std::fs::File::open(path).map_err(io)?;
     // SAFETY: the map is read-only; softjam never writes a recording it is reading, and a file
     // truncated underneath would fault as in any mmap reader (recordings are written once).
@@ -62,14 +86,29 @@ impl Replay {
         let map = map_file(path)?;
         let p = path.display().to_string();
         if map.len() < 8 || &map[..8] != mcap::MAGIC {
-            return Err(ReplayError::NotMcap { path: p, reason: "it does not start with the MCAP magic bytes".into() });
+            return Err(ReplayError::NotMcap {
+                path: p,
+                reason: "it does not start with the MCAP magic bytes".into(),
+            });
         }
-        let finished = map.len() >= 16 && &map[map.len() - 8..] == mcap::MAGIC && matches!(mcap::Summary::read(&map), Ok(Some(_)));
-        let mut r = Self { path: path.to_path_buf(), map, header: wire::RunHeader::default(), finished };
-        let first = r.samples()?.find(|s| s.as_ref().map_or(true, |s| s.topic == topics::HEADER));
+        let finished = map.len() >= 16
+            && &map[map.len() - 8..] == mcap::MAGIC
+            && matches!(mcap::Summary::read(&map), Ok(Some(_)));
+        let mut r = Self {
+            path: path.to_path_buf(),
+            map,
+            header: wire::RunHeader::default(),
+            finished,
+        };
+        let first = r
+            .samples()?
+            .find(|s| s.as_ref().map_or(true, |s| s.topic == topics::HEADER));
         let h = match first {
-            Some(Ok(s)) => wire::RunHeader::decode(s.data.as_slice()).map_err(|e| r.decode_err(topics::HEADER, s.log_time, e))?,
-            Some(Err(ReplayError::Truncated { .. })) | None => return Err(ReplayError::NoHeader { path: p }),
+            Some(Ok(s)) => wire::RunHeader::decode(s.data.as_slice())
+                .map_err(|e| r.decode_err(topics::HEADER, s.log_time, e))?,
+            Some(Err(ReplayError::Truncated { .. })) | None => {
+                return Err(ReplayError::NoHeader { path: p })
+            }
             Some(Err(e)) => return Err(e),
         };
         r.header = h;
@@ -98,14 +137,27 @@ impl Replay {
     }
 
     fn decode_err(&self, topic: &str, log_time: u64, e: prost::DecodeError) -> ReplayError {
-        ReplayError::Decode { path: self.path.display().to_string(), topic: topic.into(), log_time, reason: e.to_string() }
+        ReplayError::Decode {
+            path: self.path.display().to_string(),
+            topic: topic.into(),
+            log_time,
+            reason: e.to_string(),
+        }
     }
 
     /// Every message in file order; the last item is an error if the file is cut short.
-    pub fn samples(&self) -> Result<impl Iterator<Item = Result<Sample, ReplayError>> + '_, ReplayError> {
+    pub fn samples(
+        &self,
+    ) -> Result<impl Iterator<Item = Result<Sample, ReplayError>> + '_, ReplayError> {
         let p = self.path.display().to_string();
-        let mut stream = mcap::MessageStream::new_with_options(&self.map, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| ReplayError::NotMcap { path: p.clone(), reason: e.to_string() })?;
+        let mut stream = mcap::MessageStream::new_with_options(
+            &self.map,
+            mcap::read::Options::IgnoreEndMagic.into(),
+        )
+        .map_err(|e| ReplayError::NotMcap {
+            path: p.clone(),
+            reason: e.to_string(),
+        })?;
         let mut done = false;
         let mut count = 0u64;
         let mut last_t = f64::NAN;
@@ -117,11 +169,21 @@ impl Replay {
                 Some(Ok(m)) => {
                     count += 1;
                     last_t = m.log_time as f64 * 1e-9;
-                    Some(Ok(Sample { topic: m.channel.topic.clone(), log_time: m.log_time, sequence: m.sequence, data: into_vec(m.data) }))
+                    Some(Ok(Sample {
+                        topic: m.channel.topic.clone(),
+                        log_time: m.log_time,
+                        sequence: m.sequence,
+                        data: into_vec(m.data),
+                    }))
                 }
                 Some(Err(e)) => {
                     done = true;
-                    Some(Err(ReplayError::Truncated { path: p.clone(), messages: count, last_t, reason: e.to_string() }))
+                    Some(Err(ReplayError::Truncated {
+                        path: p.clone(),
+                        messages: count,
+                        last_t,
+                        reason: e.to_string(),
+                    }))
                 }
                 None => None,
             }
@@ -129,28 +191,45 @@ impl Replay {
     }
 
     /// Messages of one topic, decoded.
-    pub fn topic<'a, T: Message + Default + 'a>(&'a self, topic: &'a str) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
-        Ok(self.samples()?.filter(move |s| s.as_ref().map_or(true, |s| s.topic == topic)).map(move |s| {
-            let s = s?;
-            T::decode(s.data.as_slice()).map_err(|e| self.decode_err(topic, s.log_time, e))
-        }))
+    pub fn topic<'a, T: Message + Default + 'a>(
+        &'a self,
+        topic: &'a str,
+    ) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
+        Ok(self
+            .samples()?
+            .filter(move |s| s.as_ref().map_or(true, |s| s.topic == topic))
+            .map(move |s| {
+                let s = s?;
+                T::decode(s.data.as_slice()).map_err(|e| self.decode_err(topic, s.log_time, e))
+            }))
     }
 
     fn check_dim<const D: usize>(&self) -> Result<(), ReplayError> {
         if self.dim() == D {
             Ok(())
         } else {
-            Err(ReplayError::Dimension { path: self.path.display().to_string(), expected: D, found: self.header.dim })
+            Err(ReplayError::Dimension {
+                path: self.path.display().to_string(),
+                expected: D,
+                found: self.header.dim,
+            })
         }
     }
 
     /// Particle frames in time order, one decoded at a time.
-    pub fn frames<const D: usize>(&self) -> Result<impl Iterator<Item = Result<Frame<D>, ReplayError>> + '_, ReplayError> {
+    pub fn frames<const D: usize>(
+        &self,
+    ) -> Result<impl Iterator<Item = Result<Frame<D>, ReplayError>> + '_, ReplayError> {
         self.check_dim::<D>()?;
         let p = self.path.display().to_string();
         Ok(self.topic::<wire::Frame>(topics::FRAMES)?.map(move |w| {
             let w = w?;
-            convert::frame_from_wire::<D>(&w, &self.header.radii).map_err(|source| ReplayError::Wire { path: p.clone(), source })
+            convert::frame_from_wire::<D>(&w, &self.header.radii).map_err(|source| {
+                ReplayError::Wire {
+                    path: p.clone(),
+                    source,
+                }
+            })
         }))
     }
 
@@ -167,24 +246,39 @@ impl Replay {
                 }
                 Err(e) => return Err(e),
             };
-            if s.topic == topics::FRAMES && best.as_ref().is_none_or(|b| s.log_time.abs_diff(target) < b.log_time.abs_diff(target)) {
+            if s.topic == topics::FRAMES
+                && best
+                    .as_ref()
+                    .is_none_or(|b| s.log_time.abs_diff(target) < b.log_time.abs_diff(target))
+            {
                 best = Some(s);
             }
         }
-        let s = best.ok_or_else(|| self.missing(topics::FRAMES, " (the run's schedule recorded no frames)"))?;
+        let s = best.ok_or_else(|| {
+            self.missing(topics::FRAMES, " (the run's schedule recorded no frames)")
+        })?;
         self.check_dim::<D>()?;
-        let w = wire::Frame::decode(s.data.as_slice()).map_err(|e| self.decode_err(topics::FRAMES, s.log_time, e))?;
-        convert::frame_from_wire::<D>(&w, &self.header.radii).map_err(|source| ReplayError::Wire { path: self.path.display().to_string(), source })
+        let w = wire::Frame::decode(s.data.as_slice())
+            .map_err(|e| self.decode_err(topics::FRAMES, s.log_time, e))?;
+        convert::frame_from_wire::<D>(&w, &self.header.radii).map_err(|source| ReplayError::Wire {
+            path: self.path.display().to_string(),
+            source,
+        })
     }
 
     /// All diagnostics rows. With `prefix_ok`, a truncated file gives its readable rows and the
     /// reason it ends; otherwise truncation is an error.
-    pub fn diagnostics(&self, prefix_ok: bool) -> Result<(Vec<Diagnostics>, Option<String>), ReplayError> {
+    pub fn diagnostics(
+        &self,
+        prefix_ok: bool,
+    ) -> Result<(Vec<Diagnostics>, Option<String>), ReplayError> {
         let mut rows = Vec::new();
         for d in self.topic::<wire::Diagnostics>(topics::DIAGNOSTICS)? {
             match d {
                 Ok(d) => rows.push(convert::diagnostics_from_wire(&d)),
-                Err(e @ ReplayError::Truncated { .. }) if prefix_ok => return Ok((rows, Some(e.to_string()))),
+                Err(e @ ReplayError::Truncated { .. }) if prefix_ok => {
+                    return Ok((rows, Some(e.to_string())))
+                }
                 Err(e) => return Err(e),
             }
         }
@@ -203,19 +297,31 @@ impl Replay {
             }
         }
         last.map(|s| {
-            let w = wire::Checkpoint::decode(s.data.as_slice()).map_err(|e| self.decode_err(topics::CHECKPOINTS, s.log_time, e))?;
-            convert::checkpoint_from_wire::<D>(&w).map_err(|source| ReplayError::Wire { path: self.path.display().to_string(), source })
+            let w = wire::Checkpoint::decode(s.data.as_slice())
+                .map_err(|e| self.decode_err(topics::CHECKPOINTS, s.log_time, e))?;
+            convert::checkpoint_from_wire::<D>(&w).map_err(|source| ReplayError::Wire {
+                path: self.path.display().to_string(),
+                source,
+            })
         })
         .transpose()
     }
 
     pub fn missing(&self, topic: &str, hint: &str) -> ReplayError {
-        ReplayError::MissingTopic { path: self.path.display().to_string(), topic: topic.into(), hint: hint.into() }
+        ReplayError::MissingTopic {
+            path: self.path.display().to_string(),
+            topic: topic.into(),
+            hint: hint.into(),
+        }
     }
 
     /// Counts, time span and sizes, from one pass over the readable messages.
     pub fn stats(&self) -> Result<Stats, ReplayError> {
-        let mut st = Stats { finished: self.finished, file_bytes: self.file_bytes(), ..Stats::default() };
+        let mut st = Stats {
+            finished: self.finished,
+            file_bytes: self.file_bytes(),
+            ..Stats::default()
+        };
         for s in self.samples()? {
             match s {
                 Ok(s) => {
@@ -254,7 +360,15 @@ pub struct Stats {
 
 impl Default for Stats {
     fn default() -> Self {
-        Self { topics: BTreeMap::new(), t_first: f64::INFINITY, t_last: f64::NEG_INFINITY, message_bytes: 0, file_bytes: 0, finished: false, truncated: None }
+        Self {
+            topics: BTreeMap::new(),
+            t_first: f64::INFINITY,
+            t_last: f64::NEG_INFINITY,
+            message_bytes: 0,
+            file_bytes: 0,
+            finished: false,
+            truncated: None,
+        }
     }
 }
 

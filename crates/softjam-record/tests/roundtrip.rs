@@ -30,18 +30,41 @@ fn frame(n: usize, k: u64) -> Frame<2> {
         t: k as f64 * 0.5,
         box_side: 10.0,
         radii: header(n).radii,
-        positions: (0..n).map(|i| [(i as f64 * 0.37 + k as f64) % 10.0, (i as f64 * 0.11) % 10.0]).collect(),
+        positions: (0..n)
+            .map(|i| {
+                [
+                    (i as f64 * 0.37 + k as f64) % 10.0,
+                    (i as f64 * 0.11) % 10.0,
+                ]
+            })
+            .collect(),
         images: (0..n).map(|i| [i as i32 % 3 - 1, -(k as i32)]).collect(),
-        velocities: (0..n).map(|i| [1e-3 * i as f64, -2e-3 * k as f64]).collect(),
+        velocities: (0..n)
+            .map(|i| [1e-3 * i as f64, -2e-3 * k as f64])
+            .collect(),
     }
 }
 
 fn diag(k: u64) -> Diagnostics {
-    Diagnostics { step: k, t: k as f64 * 0.5, dt: 0.5, energy: 1.0 / (1.0 + k as f64), v_rms: 0.1, v_max: 0.3, dv_dt: -0.01, z: 4.0, rebuilds: k / 3 }
+    Diagnostics {
+        step: k,
+        t: k as f64 * 0.5,
+        dt: 0.5,
+        energy: 1.0 / (1.0 + k as f64),
+        v_rms: 0.1,
+        v_max: 0.3,
+        dv_dt: -0.01,
+        z: 4.0,
+        rebuilds: k / 3,
+    }
 }
 
 fn write(path: &PathBuf, compression: Compression, frames: u64) -> Vec<Frame<2>> {
-    let opts = RecordOptions { compression, chunk_size: 64 << 10, ..RecordOptions::default() };
+    let opts = RecordOptions {
+        compression,
+        chunk_size: 64 << 10,
+        ..RecordOptions::default()
+    };
     let r = Recorder::<2>::create(path, &header(500), &opts).expect("create");
     let mut written = Vec::new();
     for k in 0..frames {
@@ -62,7 +85,11 @@ fn every_compression_reads_back_what_was_written() {
         let r = Replay::open(&path).expect("open");
         assert!(r.is_finished());
         assert_eq!(r.header().n, 500);
-        let frames: Vec<Frame<2>> = r.frames::<2>().expect("frames").collect::<Result<_, _>>().expect("decode");
+        let frames: Vec<Frame<2>> = r
+            .frames::<2>()
+            .expect("frames")
+            .collect::<Result<_, _>>()
+            .expect("decode");
         assert_eq!(frames, written);
         let (d, trunc) = r.diagnostics(false).expect("diagnostics");
         assert!(trunc.is_none());
@@ -86,11 +113,19 @@ fn a_truncated_file_gives_its_readable_prefix_and_says_why() {
     assert!(!r.is_finished());
     let (rows, why) = r.diagnostics(true).expect("prefix");
     assert!(!rows.is_empty() && rows.len() < 40, "{} rows", rows.len());
-    assert!(why.as_deref().is_some_and(|w| w.contains("truncated")), "{why:?}");
+    assert!(
+        why.as_deref().is_some_and(|w| w.contains("truncated")),
+        "{why:?}"
+    );
     let strict = r.diagnostics(false).expect_err("strict read fails");
     assert!(matches!(strict, ReplayError::Truncated { .. }), "{strict}");
     // Frames read so far are exact.
-    for (k, f) in r.frames::<2>().expect("frames").take_while(Result::is_ok).enumerate() {
+    for (k, f) in r
+        .frames::<2>()
+        .expect("frames")
+        .take_while(Result::is_ok)
+        .enumerate()
+    {
         assert_eq!(f.expect("ok"), frame(500, k as u64));
     }
 }
@@ -101,7 +136,9 @@ fn garbage_and_foreign_files_are_clear_errors() {
     std::fs::write(&path, b"this is not a recording at all").expect("write");
     let e = Replay::open(&path).err().expect("garbage");
     assert!(e.to_string().contains("not an MCAP recording"), "{e}");
-    let e = Replay::open(&tmp("does-not-exist.mcap")).err().expect("missing");
+    let e = Replay::open(&tmp("does-not-exist.mcap"))
+        .err()
+        .expect("missing");
     assert!(e.to_string().contains("cannot read"), "{e}");
     let path = tmp("cut-early.mcap");
     write(&path, Compression::Zstd, 3);
@@ -111,7 +148,11 @@ fn garbage_and_foreign_files_are_clear_errors() {
     assert!(e.to_string().contains("no softjam run header"), "{e}");
     let ok = tmp("dim.mcap");
     write(&ok, Compression::Lz4, 2);
-    let e = Replay::open(&ok).expect("open").frames::<3>().err().expect("wrong d");
+    let e = Replay::open(&ok)
+        .expect("open")
+        .frames::<3>()
+        .err()
+        .expect("wrong d");
     assert!(e.to_string().contains("d = 2"), "{e}");
 }
 
@@ -134,7 +175,10 @@ fn checkpoints_round_trip() {
     };
     r.checkpoint(&cp).expect("checkpoint");
     r.finish().expect("finish");
-    let back = Replay::open(&path).expect("open").last_checkpoint::<2>().expect("read");
+    let back = Replay::open(&path)
+        .expect("open")
+        .last_checkpoint::<2>()
+        .expect("read");
     assert_eq!(back, Some(cp));
 }
 
@@ -146,7 +190,10 @@ fn a_failing_disk_is_an_error_not_a_warning() {
         eprintln!("skipped: /dev/full is not available here");
         return;
     }
-    let opts = RecordOptions { chunk_size: 4096, ..RecordOptions::default() };
+    let opts = RecordOptions {
+        chunk_size: 4096,
+        ..RecordOptions::default()
+    };
     let r = match Recorder::<2>::create(full, &header(500), &opts) {
         Err(e) => {
             assert!(e.to_string().contains("/dev/full"), "{e}");
@@ -164,6 +211,9 @@ fn a_failing_disk_is_an_error_not_a_warning() {
     let fin = r.finish();
     assert!(failed || fin.is_err(), "writing to a full disk must fail");
     if let Err(e) = fin {
-        assert!(e.to_string().contains("No space") || e.to_string().contains("stopped"), "{e}");
+        assert!(
+            e.to_string().contains("No space") || e.to_string().contains("stopped"),
+            "{e}"
+        );
     }
 }

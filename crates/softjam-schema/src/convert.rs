@@ -9,9 +9,17 @@ pub fn flatten<const D: usize, T: Copy>(v: &[[T; D]]) -> Vec<T> {
 }
 
 /// [x, y, …] → [[x, y], …], checking the length against n particles.
-pub fn unflatten<const D: usize, T: Copy + Default>(what: &'static str, v: &[T], n: usize) -> Result<Vec<[T; D]>, WireError> {
+pub fn unflatten<const D: usize, T: Copy + Default>(
+    what: &'static str,
+    v: &[T],
+    n: usize,
+) -> Result<Vec<[T; D]>, WireError> {
     if v.len() != n * D {
-        return Err(WireError::Length { what, expected: n * D, found: v.len() });
+        return Err(WireError::Length {
+            what,
+            expected: n * D,
+            found: v.len(),
+        });
     }
     Ok(v.chunks_exact(D)
         .map(|c| {
@@ -51,9 +59,19 @@ pub fn diagnostics_from_wire(w: &wire::Diagnostics) -> softjam_core::Diagnostics
 }
 
 /// A frame on the wire; `f32_velocities` halves the velocity field, `energies` is optional.
-pub fn frame_to_wire<const D: usize>(f: &Frame<D>, f32_velocities: bool, energies: Option<&[f64]>) -> wire::Frame {
+pub fn frame_to_wire<const D: usize>(
+    f: &Frame<D>,
+    f32_velocities: bool,
+    energies: Option<&[f64]>,
+) -> wire::Frame {
     let (velocities, velocities_f32) = if f32_velocities {
-        (Vec::new(), f.velocities.iter().flat_map(|v| v.iter().map(|&x| x as f32)).collect())
+        (
+            Vec::new(),
+            f.velocities
+                .iter()
+                .flat_map(|v| v.iter().map(|&x| x as f32))
+                .collect(),
+        )
     } else {
         (flatten(&f.velocities), Vec::new())
     };
@@ -71,9 +89,16 @@ pub fn frame_to_wire<const D: usize>(f: &Frame<D>, f32_velocities: bool, energie
 }
 
 /// A frame from the wire, given the radii of the header.
-pub fn frame_from_wire<const D: usize>(w: &wire::Frame, radii: &[f64]) -> Result<Frame<D>, WireError> {
+pub fn frame_from_wire<const D: usize>(
+    w: &wire::Frame,
+    radii: &[f64],
+) -> Result<Frame<D>, WireError> {
     if w.dim as usize != D {
-        return Err(WireError::Dimension { what: "frame", expected: D, found: w.dim });
+        return Err(WireError::Dimension {
+            what: "frame",
+            expected: D,
+            found: w.dim,
+        });
     }
     let n = radii.len();
     let velocities: Vec<Vector<D>> = if w.velocities_f32.is_empty() {
@@ -92,7 +117,6 @@ pub fn frame_from_wire<const D: usize>(w: &wire::Frame, radii: &[f64]) -> Result
         velocities,
     })
 }
-
 
 pub fn checkpoint_to_wire<const D: usize>(c: &softjam_core::Checkpoint<D>) -> wire::Checkpoint {
     wire::Checkpoint {
@@ -113,13 +137,23 @@ pub fn checkpoint_to_wire<const D: usize>(c: &softjam_core::Checkpoint<D>) -> wi
     }
 }
 
-pub fn checkpoint_from_wire<const D: usize>(w: &wire::Checkpoint) -> Result<softjam_core::Checkpoint<D>, WireError> {
+pub fn checkpoint_from_wire<const D: usize>(
+    w: &wire::Checkpoint,
+) -> Result<softjam_core::Checkpoint<D>, WireError> {
     if w.dim as usize != D {
-        return Err(WireError::Dimension { what: "checkpoint", expected: D, found: w.dim });
+        return Err(WireError::Dimension {
+            what: "checkpoint",
+            expected: D,
+            found: w.dim,
+        });
     }
     let n = w.ids.len();
     if w.radii.len() != n {
-        return Err(WireError::Length { what: "checkpoint radii", expected: n, found: w.radii.len() });
+        return Err(WireError::Length {
+            what: "checkpoint radii",
+            expected: n,
+            found: w.radii.len(),
+        });
     }
     Ok(softjam_core::Checkpoint {
         step: w.step,
@@ -151,13 +185,21 @@ mod tests {
             images: vec![[0, -1, 2], [3, 0, 0]],
             velocities: vec![[0.1, 0.2, 0.3], [-0.4, 0.5, 1e-3]],
         };
-        let back: Frame<3> = frame_from_wire(&frame_to_wire(&f, false, None), &f.radii).expect("round trip");
+        let back: Frame<3> =
+            frame_from_wire(&frame_to_wire(&f, false, None), &f.radii).expect("round trip");
         assert_eq!(back, f);
-        let lossy: Frame<3> = frame_from_wire(&frame_to_wire(&f, true, None), &f.radii).expect("round trip");
-        for (a, b) in lossy.velocities.iter().flatten().zip(f.velocities.iter().flatten()) {
+        let lossy: Frame<3> =
+            frame_from_wire(&frame_to_wire(&f, true, None), &f.radii).expect("round trip");
+        for (a, b) in lossy
+            .velocities
+            .iter()
+            .flatten()
+            .zip(f.velocities.iter().flatten())
+        {
             assert!((a - b).abs() <= 1e-7 * b.abs());
         }
-        let e = frame_from_wire::<2>(&frame_to_wire(&f, false, None), &f.radii).expect_err("wrong dimension");
+        let e = frame_from_wire::<2>(&frame_to_wire(&f, false, None), &f.radii)
+            .expect_err("wrong dimension");
         assert!(e.to_string().contains("dimension"));
         let e = frame_from_wire::<3>(&frame_to_wire(&f, false, None), &[1.0]).expect_err("wrong n");
         assert!(e.to_string().contains("expected 3"));

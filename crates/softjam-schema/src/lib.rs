@@ -11,7 +11,8 @@ pub mod wire {
 
 /// The FileDescriptorSet of every schema file (imports included), as MCAP's protobuf profile
 /// wants it in each schema record.
-pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/softjam_v1.fds.bin"));
+pub const FILE_DESCRIPTOR_SET: &[u8] =
+    include_bytes!(concat!(env!("OUT_DIR"), "/softjam_v1.fds.bin"));
 
 /// Version of the recording layout; part of every pipeline cache key.
 pub const FORMAT_VERSION: u32 = 1;
@@ -28,7 +29,15 @@ pub mod names {
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum WireError {
     #[error("{what}: expected {expected} values, found {found}")]
-    Length { what: &'static str, expected: usize, found: usize },
+    Length {
+        what: &'static str,
+        expected: usize,
+        found: usize,
+    },
     #[error("{what}: dimension {found} does not match {expected}")]
-    Dimension { what: &'static str, expected: usize, found: u32 },
+    Dimension {
+        what: &'static str,
+        expected: usize,
+        found: u32,
+    },
 }

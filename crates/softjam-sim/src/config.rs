@@ -15,15 +15,27 @@ pub const DEFAULT_DT_MAX: f64 = 0.1;
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum ConfigError {
     #[error("invalid `{field}` = {value}: {allowed}")]
-    Invalid { field: &'static str, value: String, allowed: String },
+    Invalid {
+        field: &'static str,
+        value: String,
+        allowed: String,
+    },
     #[error("config is not valid TOML or has an unknown key: {0}")]
     Toml(String),
     #[error("init file {path}: {reason}")]
     InitFile { path: String, reason: String },
 }
 
-fn invalid(field: &'static str, value: impl std::fmt::Display, allowed: impl Into<String>) -> ConfigError {
-    ConfigError::Invalid { field, value: value.to_string(), allowed: allowed.into() }
+fn invalid(
+    field: &'static str,
+    value: impl std::fmt::Display,
+    allowed: impl Into<String>,
+) -> ConfigError {
+    ConfigError::Invalid {
+        field,
+        value: value.to_string(),
+        allowed: allowed.into(),
+    }
 }
 
 /// A number or the word "none", for `dt_max`.
@@ -45,7 +57,9 @@ impl Cap {
         if s.eq_ignore_ascii_case("none") {
             Ok(Cap::Word(CapWord::None))
         } else {
-            s.parse().map(Cap::Value).map_err(|_| invalid("dt_max", s, "a positive number or `none`"))
+            s.parse()
+                .map(Cap::Value)
+                .map_err(|_| invalid("dt_max", s, "a positive number or `none`"))
         }
     }
 }
@@ -80,7 +94,15 @@ pub struct InitConfig {
 
 impl Default for InitConfig {
     fn default() -> Self {
-        Self { kind: InitKind::Uniform, phi0: 0.5, temperature: 0.01, t_equil: 10.0, dt_equil: 0.01, path: None, box_side: None }
+        Self {
+            kind: InitKind::Uniform,
+            phi0: 0.5,
+            temperature: 0.01,
+            t_equil: 10.0,
+            dt_equil: 0.01,
+            path: None,
+            box_side: None,
+        }
     }
 }
 
@@ -97,7 +119,12 @@ pub struct FramesConfig {
 
 impl Default for FramesConfig {
     fn default() -> Self {
-        Self { per_decade: 4, t_min: 1.0, times: Vec::new(), windows: Vec::new() }
+        Self {
+            per_decade: 4,
+            t_min: 1.0,
+            times: Vec::new(),
+            windows: Vec::new(),
+        }
     }
 }
 
@@ -192,7 +219,10 @@ impl Default for RunConfig {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum TimeStep {
     /// Δt = min(a / v_max, cap).
-    Adaptive { a: f64, cap: Option<f64> },
+    Adaptive {
+        a: f64,
+        cap: Option<f64>,
+    },
     Fixed(f64),
 }
 
@@ -217,7 +247,11 @@ impl RunConfig {
     /// Checks every field and resolves the plan.
     pub fn validate(self) -> Result<Plan, ConfigError> {
         if self.version != CONFIG_VERSION {
-            return Err(invalid("version", self.version, format!("this softjam reads version {CONFIG_VERSION}")));
+            return Err(invalid(
+                "version",
+                self.version,
+                format!("this softjam reads version {CONFIG_VERSION}"),
+            ));
         }
         let dim = match self.dim {
             2 | 3 => self.dim as usize,
@@ -225,22 +259,42 @@ impl RunConfig {
         };
         let file_init = self.init.kind == InitKind::File;
         if !file_init && (self.n < 2 || self.n % 2 != 0 || self.n > u32::MAX as u64) {
-            return Err(invalid("n", self.n, "must be even and in [2, 4294967294]: N/2 small and N/2 large particles"));
+            return Err(invalid(
+                "n",
+                self.n,
+                "must be even and in [2, 4294967294]: N/2 small and N/2 large particles",
+            ));
         }
         let phi_given = !(file_init && self.init.box_side.is_some());
         if phi_given && !(self.phi > 0.0 && self.phi <= 2.0) {
             return Err(invalid("phi", self.phi, "must be in (0, 2]"));
         }
         let time_step = match self.dt {
-            Some(dt) if !(dt > 0.0 && dt.is_finite()) => return Err(invalid("dt", dt, "a fixed step must be positive and finite")),
+            Some(dt) if !(dt > 0.0 && dt.is_finite()) => {
+                return Err(invalid(
+                    "dt",
+                    dt,
+                    "a fixed step must be positive and finite",
+                ))
+            }
             Some(dt) => TimeStep::Fixed(dt),
             None => {
                 if !(self.a > 0.0 && self.a.is_finite()) {
-                    return Err(invalid("a", self.a, "must be positive and finite (Δt = a / v_max)"));
+                    return Err(invalid(
+                        "a",
+                        self.a,
+                        "must be positive and finite (Δt = a / v_max)",
+                    ));
                 }
                 let cap = match self.dt_max {
                     Cap::Value(c) if c > 0.0 && c.is_finite() => Some(c),
-                    Cap::Value(c) => return Err(invalid("dt_max", c, "must be positive and finite, or `none`")),
+                    Cap::Value(c) => {
+                        return Err(invalid(
+                            "dt_max",
+                            c,
+                            "must be positive and finite, or `none`",
+                        ))
+                    }
                     Cap::Word(CapWord::None) => None,
                 };
                 TimeStep::Adaptive { a: self.a, cap }
@@ -258,20 +312,36 @@ impl RunConfig {
         let i = &self.init;
         if i.kind == InitKind::ThermalSwell {
             if !(i.phi0 > 0.0 && i.phi0 <= self.phi) {
-                return Err(invalid("init.phi0", i.phi0, format!("must be in (0, phi = {}]", self.phi)));
+                return Err(invalid(
+                    "init.phi0",
+                    i.phi0,
+                    format!("must be in (0, phi = {}]", self.phi),
+                ));
             }
             if !(i.temperature >= 0.0 && i.temperature.is_finite()) {
-                return Err(invalid("init.temperature", i.temperature, "must be ≥ 0 and finite"));
+                return Err(invalid(
+                    "init.temperature",
+                    i.temperature,
+                    "must be ≥ 0 and finite",
+                ));
             }
             if !(i.t_equil >= 0.0 && i.t_equil.is_finite()) {
                 return Err(invalid("init.t_equil", i.t_equil, "must be ≥ 0 and finite"));
             }
             if !(i.dt_equil > 0.0 && i.dt_equil <= DEFAULT_DT_MAX) {
-                return Err(invalid("init.dt_equil", i.dt_equil, format!("must be in (0, {DEFAULT_DT_MAX}]")));
+                return Err(invalid(
+                    "init.dt_equil",
+                    i.dt_equil,
+                    format!("must be in (0, {DEFAULT_DT_MAX}]"),
+                ));
             }
         }
         if file_init && i.path.is_none() {
-            return Err(invalid("init.path", "(missing)", "kind = \"file\" needs a path to a CSV table"));
+            return Err(invalid(
+                "init.path",
+                "(missing)",
+                "kind = \"file\" needs a path to a CSV table",
+            ));
         }
         if let Some(b) = i.box_side {
             if !(b > 0.0 && b.is_finite()) {
@@ -280,37 +350,89 @@ impl RunConfig {
         }
         let f = &self.frames;
         if f.per_decade > 0 && !(f.t_min > 0.0 && f.t_min.is_finite()) {
-            return Err(invalid("frames.t_min", f.t_min, "must be positive and finite"));
+            return Err(invalid(
+                "frames.t_min",
+                f.t_min,
+                "must be positive and finite",
+            ));
         }
-        if let Some(t) = f.times.iter().find(|t| !(t.is_finite() && **t >= 0.0 && **t <= self.t_end)) {
-            return Err(invalid("frames.times", t, format!("each time must be in [0, t_end = {}]", self.t_end)));
+        if let Some(t) = f
+            .times
+            .iter()
+            .find(|t| !(t.is_finite() && **t >= 0.0 && **t <= self.t_end))
+        {
+            return Err(invalid(
+                "frames.times",
+                t,
+                format!("each time must be in [0, t_end = {}]", self.t_end),
+            ));
         }
         for w in &f.windows {
-            if !(w.start >= 0.0 && w.end >= w.start && w.end <= self.t_end && w.every > 0.0 && w.every.is_finite()) {
-                return Err(invalid("frames.windows", format!("{{ start = {}, end = {}, every = {} }}", w.start, w.end, w.every), format!("need 0 ≤ start ≤ end ≤ t_end = {} and every > 0", self.t_end)));
+            if !(w.start >= 0.0
+                && w.end >= w.start
+                && w.end <= self.t_end
+                && w.every > 0.0
+                && w.every.is_finite())
+            {
+                return Err(invalid(
+                    "frames.windows",
+                    format!(
+                        "{{ start = {}, end = {}, every = {} }}",
+                        w.start, w.end, w.every
+                    ),
+                    format!(
+                        "need 0 ≤ start ≤ end ≤ t_end = {} and every > 0",
+                        self.t_end
+                    ),
+                ));
             }
             if (w.end - w.start) / w.every > 1e7 {
-                return Err(invalid("frames.windows", w.every, "at most 10^7 frames per window"));
+                return Err(invalid(
+                    "frames.windows",
+                    w.every,
+                    "at most 10^7 frames per window",
+                ));
             }
         }
         let r = &self.record;
         if !matches!(r.compression.as_str(), "zstd" | "lz4" | "none") {
-            return Err(invalid("record.compression", &r.compression, "one of `zstd`, `lz4`, `none`"));
+            return Err(invalid(
+                "record.compression",
+                &r.compression,
+                "one of `zstd`, `lz4`, `none`",
+            ));
         }
         if !matches!(r.velocities.as_str(), "f64" | "f32") {
-            return Err(invalid("record.velocities", &r.velocities, "`f64` or `f32`"));
+            return Err(invalid(
+                "record.velocities",
+                &r.velocities,
+                "`f64` or `f32`",
+            ));
         }
         if r.chunk_size < 1024 || r.chunk_size > 1 << 31 {
-            return Err(invalid("record.chunk_size", r.chunk_size, "in [1024, 2^31] bytes"));
+            return Err(invalid(
+                "record.chunk_size",
+                r.chunk_size,
+                "in [1024, 2^31] bytes",
+            ));
         }
         if !(r.flush_seconds > 0.0 && r.flush_seconds.is_finite()) {
-            return Err(invalid("record.flush_seconds", r.flush_seconds, "must be positive and finite"));
+            return Err(invalid(
+                "record.flush_seconds",
+                r.flush_seconds,
+                "must be positive and finite",
+            ));
         }
         if r.diagnostics_every == 0 {
             return Err(invalid("record.diagnostics_every", 0, "must be at least 1"));
         }
         let n = self.n as usize;
-        Ok(Plan { dim, n, time_step, config: self })
+        Ok(Plan {
+            dim,
+            n,
+            time_step,
+            config: self,
+        })
     }
 }
 
@@ -328,7 +450,10 @@ mod tests {
 
     #[test]
     fn sections_take_defaults_for_missing_keys() {
-        let c = RunConfig::from_toml("version = 1\n[init]\nkind = \"thermal-swell\"\n[frames]\nper_decade = 2\n").expect("parses");
+        let c = RunConfig::from_toml(
+            "version = 1\n[init]\nkind = \"thermal-swell\"\n[frames]\nper_decade = 2\n",
+        )
+        .expect("parses");
         assert_eq!(c.init.phi0, 0.5);
         assert_eq!(c.frames.t_min, 1.0);
         assert!(RunConfig::from_toml("[init]\nknd = 1").is_err());
@@ -355,6 +480,9 @@ mod tests {
         bad(|c| c.dt_max = Cap::Value(-1.0), "dt_max");
         assert_eq!(Cap::parse("none"), Ok(Cap::Word(CapWord::None)));
         let c = RunConfig::from_toml("dt_max = \"none\"").expect("none parses");
-        assert_eq!(c.validate().map(|p| p.time_step), Ok(TimeStep::Adaptive { a: 0.02, cap: None }));
+        assert_eq!(
+            c.validate().map(|p| p.time_step),
+            Ok(TimeStep::Adaptive { a: 0.02, cap: None })
+        );
     }
 }

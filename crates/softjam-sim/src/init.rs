@@ -22,26 +22,48 @@ pub fn configuration<const D: usize>(plan: &Plan) -> Result<Configuration<D>, Co
         InitKind::Uniform | InitKind::ThermalSwell => {
             let radii = species_radii(plan.n);
             let l = box_length(D, &radii, c.phi);
-            Ok(Configuration { box_side: l, positions: uniform_positions::<D>(plan.n, l, c.seed), radii })
+            Ok(Configuration {
+                box_side: l,
+                positions: uniform_positions::<D>(plan.n, l, c.seed),
+                radii,
+            })
         }
         InitKind::File => {
-            let path = c.init.path.as_deref().ok_or_else(|| ConfigError::InitFile { path: String::new(), reason: "no path".into() })?;
+            let path = c
+                .init
+                .path
+                .as_deref()
+                .ok_or_else(|| ConfigError::InitFile {
+                    path: String::new(),
+                    reason: "no path".into(),
+                })?;
             let (positions, radii) = read_table::<D>(path)?;
             let l = match c.init.box_side {
                 Some(b) => b,
                 None => box_length(D, &radii, c.phi),
             };
-            Ok(Configuration { box_side: l, positions, radii })
+            Ok(Configuration {
+                box_side: l,
+                positions,
+                radii,
+            })
         }
     }
 }
 
 /// Builds the t = 0 system: for `thermal-swell`, equilibrates at φ₀ and temperature T with
 /// Euler–Maruyama noise in the final box, then swells every radius by (φ/φ₀)^(1/d).
-pub fn initial_system<const D: usize>(plan: &Plan, conf: &Configuration<D>) -> Result<System<D>, ConfigError> {
+pub fn initial_system<const D: usize>(
+    plan: &Plan,
+    conf: &Configuration<D>,
+) -> Result<System<D>, ConfigError> {
     let c = &plan.config;
     let bx = PeriodicBox::<D>::new(conf.box_side);
-    let box_err = |e: softjam_core::NeighbourError| ConfigError::Invalid { field: "phi", value: c.phi.to_string(), allowed: e.to_string() };
+    let box_err = |e: softjam_core::NeighbourError| ConfigError::Invalid {
+        field: "phi",
+        value: c.phi.to_string(),
+        allowed: e.to_string(),
+    };
     if c.init.kind != InitKind::ThermalSwell {
         return System::new(bx, &conf.positions, &conf.radii, c.skin).map_err(box_err);
     }
@@ -51,7 +73,11 @@ pub fn initial_system<const D: usize>(plan: &Plan, conf: &Configuration<D>) -> R
     let steps = (c.init.t_equil / c.init.dt_equil).ceil() as u64;
     for step in 0..steps {
         s.compute_forces();
-        let noise = Noise { seed: c.seed, step, temperature: c.init.temperature };
+        let noise = Noise {
+            seed: c.seed,
+            step,
+            temperature: c.init.temperature,
+        };
         s.advance(c.init.dt_equil, Some(noise)).map_err(box_err)?;
     }
     s.scale_radii(1.0 / shrink).map_err(box_err)?;
@@ -73,12 +99,23 @@ pub fn uniform_positions<const D: usize>(n: usize, l: f64, seed: u64) -> Vec<Vec
 
 /// A CSV table with a header naming x, y[, z] and radius (other columns are ignored).
 pub fn read_table<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
-    let fail = |reason: String| ConfigError::InitFile { path: path.display().to_string(), reason };
-    let mut rd = csv::ReaderBuilder::new().trim(csv::Trim::All).from_path(path).map_err(|e| fail(e.to_string()))?;
+    let fail = |reason: String| ConfigError::InitFile {
+        path: path.display().to_string(),
+        reason,
+    };
+    let mut rd = csv::ReaderBuilder::new()
+        .trim(csv::Trim::All)
+        .from_path(path)
+        .map_err(|e| fail(e.to_string()))?;
     let headers = rd.headers().map_err(|e| fail(e.to_string()))?.clone();
     let axes = ["x", "y", "z"];
     let col = |name: &str| {
-        headers.iter().position(|h| h == name).ok_or_else(|| fail(format!("no column `{name}` (found: {})", headers.iter().collect::<Vec<_>>().join(", "))))
+        headers.iter().position(|h| h == name).ok_or_else(|| {
+            fail(format!(
+                "no column `{name}` (found: {})",
+                headers.iter().collect::<Vec<_>>().join(", ")
+            ))
+        })
     };
     let mut cols = [0usize; D];
     for k in 0..D {
@@ -91,11 +128,16 @@ pub fn read_table<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f6
         let rec = rec.map_err(|e| fail(e.to_string()))?;
         let num = |c: usize, name: &str| -> Result<f64, ConfigError> {
             let s = rec.get(c).unwrap_or("");
-            let v: f64 = s.parse().map_err(|_| fail(format!("row {}: `{name}` = {s:?} is not a number", row + 2)))?;
+            let v: f64 = s
+                .parse()
+                .map_err(|_| fail(format!("row {}: `{name}` = {s:?} is not a number", row + 2)))?;
             if v.is_finite() {
                 Ok(v)
             } else {
-                Err(fail(format!("row {}: `{name}` = {v} is not finite", row + 2)))
+                Err(fail(format!(
+                    "row {}: `{name}` = {v} is not finite",
+                    row + 2
+                )))
             }
         };
         let mut x = [0.0; D];
@@ -104,13 +146,19 @@ pub fn read_table<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f6
         }
         let r = num(rc, "radius")?;
         if r <= 0.0 {
-            return Err(fail(format!("row {}: `radius` = {r} must be positive", row + 2)));
+            return Err(fail(format!(
+                "row {}: `radius` = {r} must be positive",
+                row + 2
+            )));
         }
         pos.push(x);
         radii.push(r);
     }
     if pos.len() < 2 {
-        return Err(fail(format!("needs at least 2 particles, found {}", pos.len())));
+        return Err(fail(format!(
+            "needs at least 2 particles, found {}",
+            pos.len()
+        )));
     }
     Ok((pos, radii))
 }

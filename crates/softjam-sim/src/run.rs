@@ -3,8 +3,8 @@
 use crate::config::{Plan, TimeStep};
 use crate::schedule::Schedule;
 use crate::system::System;
-pub use softjam_core::{Diagnostics, Observer, ObserverError};
 use softjam_core::Checkpoint;
+pub use softjam_core::{Diagnostics, Observer, ObserverError};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -54,7 +54,11 @@ pub struct Start {
 
 impl Start {
     pub fn from_checkpoint<const D: usize>(c: &Checkpoint<D>) -> Self {
-        Self { step: c.step, t: c.t, previous: c.previous }
+        Self {
+            step: c.step,
+            t: c.t,
+            previous: c.previous,
+        }
     }
 }
 
@@ -85,8 +89,17 @@ pub fn run<const D: usize>(
             }
         }
         if interrupted {
-            let last = Diagnostics { step, t, ..Diagnostics::default() };
-            return Ok(RunSummary { steps: step, t, reason: StopReason::Interrupted, last });
+            let last = Diagnostics {
+                step,
+                t,
+                ..Diagnostics::default()
+            };
+            return Ok(RunSummary {
+                steps: step,
+                t,
+                reason: StopReason::Interrupted,
+                last,
+            });
         }
         let s = sys.compute_forces();
         let v_max = s.force2_max.sqrt();
@@ -136,7 +149,12 @@ pub fn run<const D: usize>(
             }
         }
         if let Some(reason) = reason {
-            return Ok(RunSummary { steps: step, t, reason, last: d });
+            return Ok(RunSummary {
+                steps: step,
+                t,
+                reason,
+                last: d,
+            });
         }
         sys.advance(dt, None)?;
         prev = Some((t, energy));

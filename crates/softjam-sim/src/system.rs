@@ -26,7 +26,12 @@ pub struct System<const D: usize> {
 
 impl<const D: usize> System<D> {
     /// Positions (any real values; wrapped here) and radii in identity order.
-    pub fn new(bx: PeriodicBox<D>, positions: &[Vector<D>], radii: &[f64], skin: f64) -> Result<Self, NeighbourError> {
+    pub fn new(
+        bx: PeriodicBox<D>,
+        positions: &[Vector<D>],
+        radii: &[f64],
+        skin: f64,
+    ) -> Result<Self, NeighbourError> {
         let (pos, img): (Vec<_>, Vec<_>) = positions.iter().map(|x| bx.wrap(x)).unzip();
         VerletList::<D>::check_box(&bx, VerletList::<D>::contact_cutoff(radii, skin))?;
         let n = positions.len();
@@ -111,7 +116,15 @@ impl<const D: usize> System<D> {
 
     /// Forces on the current configuration; the system sums are kept.
     pub fn compute_forces(&mut self) -> ForceSums {
-        self.sums = force_pass(&Harmonic, &self.pos, &self.list, &self.inv_d, &self.bx, &mut self.forces, &mut self.scratch);
+        self.sums = force_pass(
+            &Harmonic,
+            &self.pos,
+            &self.list,
+            &self.inv_d,
+            &self.bx,
+            &mut self.forces,
+            &mut self.scratch,
+        );
         self.sums
     }
 
@@ -226,7 +239,10 @@ impl<const D: usize> System<D> {
         for r in &mut self.radii {
             *r *= factor;
         }
-        VerletList::<D>::check_box(&self.bx, VerletList::<D>::contact_cutoff(&self.radii, self.list.skin()))?;
+        VerletList::<D>::check_box(
+            &self.bx,
+            VerletList::<D>::contact_cutoff(&self.radii, self.list.skin()),
+        )?;
         self.rebuild()?;
         self.compute_forces();
         Ok(())
@@ -245,7 +261,12 @@ pub struct Noise {
 fn add_noise<const D: usize>(step: &mut [f64; D], amp: f64, n: Noise, id: u32) {
     let pairs = D.div_ceil(2) as u64;
     for p in 0..pairs {
-        let (g0, g1) = normal_pair(n.seed, Purpose::ThermalNoise, n.step, u64::from(id) * pairs + p);
+        let (g0, g1) = normal_pair(
+            n.seed,
+            Purpose::ThermalNoise,
+            n.step,
+            u64::from(id) * pairs + p,
+        );
         let a = 2 * p as usize;
         step[a] += amp * g0;
         if a + 1 < D {

@@ -3,7 +3,9 @@
 use softjam_core::{box_length, species_radii, Frame, PeriodicBox};
 use softjam_sim::config::{Cap, CapWord};
 use softjam_sim::init::{configuration, initial_system};
-use softjam_sim::{run, Diagnostics, InitKind, Observer, ObserverError, RunConfig, Schedule, StopReason, System};
+use softjam_sim::{
+    run, Diagnostics, InitKind, Observer, ObserverError, RunConfig, Schedule, StopReason, System,
+};
 use std::sync::atomic::AtomicBool;
 
 #[derive(Default)]
@@ -28,13 +30,22 @@ fn run_config(c: RunConfig, frames: &Schedule) -> (Keep, softjam_sim::RunSummary
     let conf = configuration::<2>(&plan).expect("configuration");
     let mut sys = initial_system(&plan, &conf).expect("system");
     let mut keep = Keep::default();
-    let s = run(&plan, &mut sys, frames, &mut [&mut keep], &AtomicBool::new(false), Default::default()).expect("run");
+    let s = run(
+        &plan,
+        &mut sys,
+        frames,
+        &mut [&mut keep],
+        &AtomicBool::new(false),
+        Default::default(),
+    )
+    .expect("run");
     (keep, s)
 }
 
 fn two_particles(r0: f64) -> (System<2>, f64) {
     let bx = PeriodicBox::<2>::new(20.0);
-    let sys = System::new(bx, &[[5.0, 5.0], [5.0 + r0, 5.0]], &[1.0, 1.4], 0.3).expect("box is wide");
+    let sys =
+        System::new(bx, &[[5.0, 5.0], [5.0 + r0, 5.0]], &[1.0, 1.4], 0.3).expect("box is wide");
     (sys, 2.4)
 }
 
@@ -50,7 +61,11 @@ fn two_particle_relaxation_has_its_closed_form() {
         let f = sys.frame(k, 0.0);
         let r = (f.unwrapped(1)[0] - f.unwrapped(0)[0]).abs();
         s *= 1.0 - 4.0 * dt / (d * d);
-        assert!(((1.0 - r / d) - s).abs() < 1e-14, "step {k}: {} vs {s}", 1.0 - r / d);
+        assert!(
+            ((1.0 - r / d) - s).abs() < 1e-14,
+            "step {k}: {} vs {s}",
+            1.0 - r / d
+        );
     }
 }
 
@@ -61,7 +76,12 @@ fn two_particle_relaxation_through_the_adaptive_loop() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("two.csv");
     std::fs::write(&path, "x,y,radius\n5,5,1\n6.6,5,1.4\n").expect("write");
-    let mut c = RunConfig { n: 2, a: 0.01, t_end: 50.0, ..RunConfig::default() };
+    let mut c = RunConfig {
+        n: 2,
+        a: 0.01,
+        t_end: 50.0,
+        ..RunConfig::default()
+    };
     c.init.kind = InitKind::File;
     c.init.path = Some(path);
     c.init.box_side = Some(20.0);
@@ -70,21 +90,42 @@ fn two_particle_relaxation_through_the_adaptive_loop() {
     for w in keep.diags.windows(2) {
         let (s0, s1) = ((2.0 * w[0].energy).sqrt(), (2.0 * w[1].energy).sqrt());
         let expect = s0 * (1.0 - 4.0 * w[0].dt / (d * d));
-        assert!((s1 - expect).abs() < 1e-13, "step {}: {s1} vs {expect}", w[0].step);
+        assert!(
+            (s1 - expect).abs() < 1e-13,
+            "step {}: {s1} vs {expect}",
+            w[0].step
+        );
     }
     assert!(keep.diags.len() > 50);
 }
 
 #[test]
 fn energy_never_rises_for_small_a_and_dv_dt_is_minus_v_rms_squared() {
-    let c = RunConfig { n: 1024, a: 0.002, t_end: 5.0, seed: 3, ..RunConfig::default() };
+    let c = RunConfig {
+        n: 1024,
+        a: 0.002,
+        t_end: 5.0,
+        seed: 3,
+        ..RunConfig::default()
+    };
     let (keep, s) = run_config(c, &Schedule::default());
     assert_eq!(s.reason, StopReason::ReachedEnd);
     for w in keep.diags.windows(2) {
-        assert!(w[1].energy <= w[0].energy, "V rose at step {}: {} -> {}", w[1].step, w[0].energy, w[1].energy);
+        assert!(
+            w[1].energy <= w[0].energy,
+            "V rose at step {}: {} -> {}",
+            w[1].step,
+            w[0].energy,
+            w[1].energy
+        );
         // The finite difference over one step against the mean of −v_rms² at its two ends.
         let expect = -0.5 * (w[0].v_rms.powi(2) + w[1].v_rms.powi(2));
-        assert!((w[1].dv_dt - expect).abs() < 2e-3 * expect.abs(), "step {}: {} vs {expect}", w[1].step, w[1].dv_dt);
+        assert!(
+            (w[1].dv_dt - expect).abs() < 2e-3 * expect.abs(),
+            "step {}: {} vs {expect}",
+            w[1].step,
+            w[1].dv_dt
+        );
     }
     assert!(keep.diags.len() > 100);
 }
@@ -92,8 +133,17 @@ fn energy_never_rises_for_small_a_and_dv_dt_is_minus_v_rms_squared() {
 #[test]
 fn one_and_two_threads_are_bit_identical() {
     let go = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
-        let c = RunConfig { n: 6000, a: 0.05, t_end: 3.0, seed: 8, ..RunConfig::default() };
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        let c = RunConfig {
+            n: 6000,
+            a: 0.05,
+            t_end: 3.0,
+            seed: 8,
+            ..RunConfig::default()
+        };
         pool.install(|| run_config(c, &Schedule::new(vec![1.0, 3.0])))
     };
     let (a, sa) = go(1);
@@ -109,7 +159,12 @@ fn one_and_two_threads_are_bit_identical() {
 
 #[test]
 fn frames_land_exactly_on_scheduled_times_and_keep_identities() {
-    let c = RunConfig { n: 512, a: 0.05, t_end: 10.0, ..RunConfig::default() };
+    let c = RunConfig {
+        n: 512,
+        a: 0.05,
+        t_end: 10.0,
+        ..RunConfig::default()
+    };
     let times = Schedule::log_spaced(0.1, 10.0, 5);
     let (keep, s) = run_config(c, &Schedule::new(times.clone()));
     assert_eq!(s.t, 10.0);
@@ -126,7 +181,10 @@ fn a_run_without_overlaps_ends_at_rest() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("apart.csv");
     std::fs::write(&path, "x,y,radius\n2,2,1\n9,9,1.4\n").expect("write");
-    let mut c = RunConfig { n: 2, ..RunConfig::default() };
+    let mut c = RunConfig {
+        n: 2,
+        ..RunConfig::default()
+    };
     c.init.kind = InitKind::File;
     c.init.path = Some(path);
     c.init.box_side = Some(20.0);
@@ -135,14 +193,25 @@ fn a_run_without_overlaps_ends_at_rest() {
     assert_eq!(keep.diags.len(), 1);
     // A dilute uniform quench with the literal a / v_max rule separates every pair in finitely
     // many steps.
-    let c = RunConfig { n: 64, phi: 0.05, dt_max: Cap::Word(CapWord::None), t_end: 1e6, ..RunConfig::default() };
+    let c = RunConfig {
+        n: 64,
+        phi: 0.05,
+        dt_max: Cap::Word(CapWord::None),
+        t_end: 1e6,
+        ..RunConfig::default()
+    };
     let (_, s) = run_config(c, &Schedule::default());
     assert_eq!(s.reason, StopReason::AtRest);
 }
 
 #[test]
 fn thermal_swell_ends_at_the_target_packing() {
-    let mut c = RunConfig { n: 800, phi: 0.9, t_end: 0.5, ..RunConfig::default() };
+    let mut c = RunConfig {
+        n: 800,
+        phi: 0.9,
+        t_end: 0.5,
+        ..RunConfig::default()
+    };
     c.init.kind = InitKind::ThermalSwell;
     c.init.t_equil = 2.0;
     let (keep, _) = run_config(c, &Schedule::new(vec![0.0]));
@@ -152,5 +221,8 @@ fn thermal_swell_ends_at_the_target_packing() {
         assert!((a - b).abs() < 1e-12);
     }
     assert!((f.box_side - box_length(2, &radii, 0.9)).abs() < 1e-12);
-    assert!(keep.diags[0].energy > 0.0, "swelling to φ = 0.9 makes overlaps");
+    assert!(
+        keep.diags[0].energy > 0.0,
+        "swelling to φ = 0.9 makes overlaps"
+    );
 }

@@ -1,10 +1,11 @@
 //! `softjam-sim`: run the model, or benchmark it.
 
 use anyhow::Result;
-use std::process::ExitCode;
 use clap::{Parser, Subcommand};
-use softjam_cli::simulate::{run_plan, Overrides};
+use softjam_cli::recording;
+use softjam_cli::simulate::{frame_schedule, run_plan, Outputs, Overrides};
 use std::path::PathBuf;
+use std::process::ExitCode;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
@@ -12,7 +13,11 @@ use std::sync::Arc;
 static ALLOC: softjam_cli::alloc::Counting = softjam_cli::alloc::Counting;
 
 #[derive(Parser)]
-#[command(name = "softjam-sim", version, about = "Simulate the aging of dense athermal soft-particle suspensions")]
+#[command(
+    name = "softjam-sim",
+    version,
+    about = "Simulate the aging of dense athermal soft-particle suspensions"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -25,10 +30,29 @@ enum Cmd {
     Run {
         #[command(flatten)]
         over: Overrides,
-        /// Output file (per-step diagnostics as CSV).
+        /// The MCAP recording to write.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Also write the per-step diagnostics as CSV.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Print the resolved configuration, the schedule and the estimated size, and stop.
+        #[arg(long)]
+        dry_run: bool,
         /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Print a recording's header, topics, counts, time span, compression and whether it was finished.
+    Inspect { file: PathBuf },
+    /// Rewrite the readable part of an interrupted or damaged recording with a summary.
+    Recover { input: PathBuf, output: PathBuf },
+    /// Continue a recording from its last checkpoint, in the same file or in a new one.
+    Resume {
+        input: PathBuf,
+        /// Write the continued recording here instead of replacing the input.
+        #[arg(long)]
+        out: Option<PathBuf>,
         #[arg(long)]
         quiet: bool,
     },
@@ -49,16 +73,72 @@ fn main() -> ExitCode {
 fn real_main() -> Result<()> {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Run { over, out, quiet } => {
+        Cmd::Run {
+            over,
+            out,
+            csv,
+            dry_run,
+            quiet,
+        } => {
             let plan = over.resolve()?;
-            if plan.config.threads > 0 {
-                rayon::ThreadPoolBuilder::new().num_threads(plan.config.threads).build_global()?;
+            if dry_run {
+                return dry(&plan);
             }
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = stop.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))?;
-            let o = run_plan(&plan, out.as_deref(), quiet, stop)?;
-            println!(
+            if plan.config.threads > 0 {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(plan.config.threads)
+                    .build_global()?;
+            }
+            let o = run_plan(
+                &plan,
+                Outputs {
+                    mcap: out.as_deref(),
+                    csv: csv.as_deref(),
+                },
+                quiet,
+                stop_flag()?,
+            )?;
+            summary(&o);
+            Ok(())
+        }
+        Cmd::Inspect { file } => recording::inspect(&file),
+        Cmd::Recover { input, output } => recording::recover(&input, &output),
+        Cmd::Resume { input, out, quiet } => {
+            let o = softjam_cli::simulate::resume(&input, out.as_deref(), quiet, stop_flag()?)?;
+            summary(&o);
+            Ok(())
+        }
+        Cmd::Bench(args) => softjam_cli::bench::main(&args),
+    }
+}
+
+/// Ctrl-C and SIGTERM stop the run at the next step; it then writes a checkpoint and finishes
+/// its recording.
+fn stop_flag() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))?;
+    Ok(stop)
+}
+
+fn dry(plan: &softjam_sim::Plan) -> Result<()> {
+    let schedule = frame_schedule(plan);
+    println!("{}", plan.config.to_toml());
+    let n = match plan.config.init.kind {
+        softjam_sim::InitKind::File => "from the init file".to_string(),
+        _ => plan.n.to_string(),
+    };
+    let (bytes, steps) = recording::estimate_bytes(plan, plan.n, schedule.len());
+    println!("# N = {n}; {} frames; about {steps} steps", schedule.len());
+    println!(
+        "# estimated recording size before compression: {:.3} GB",
+        bytes as f64 / 1e9
+    );
+    Ok(())
+}
+
+fn summary(o: &softjam_cli::simulate::Outcome) {
+    println!(
                 "softjam-sim: {} steps to t = {:.6e} ({}); wall {:.3} s; {:.3e} particle-steps/s; N = {}, {} threads",
                 o.summary.steps,
                 o.summary.t,
@@ -68,8 +148,4 @@ fn real_main() -> Result<()> {
                 o.n,
                 rayon::current_num_threads()
             );
-            Ok(())
-        }
-        Cmd::Bench(args) => softjam_cli::bench::main(&args),
-    }
 }

@@ -1,0 +1,207 @@
+//! The recording side of `softjam-sim`: run headers, `inspect`, `recover`, `resume`, and the
+//! size estimate of `--dry-run`.
+
+use anyhow::{bail, Context, Result};
+use softjam_record::{topics, Compression, RecordOptions, Recorder, Replay, ReplayError};
+use softjam_schema::wire;
+use softjam_sim::{Plan, RunConfig, Schedule};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+pub const GIT_COMMIT: &str = env!("SOFTJAM_GIT_COMMIT");
+
+/// The header of a recording of this plan.
+pub fn run_header(plan: &Plan, box_side: f64, radii: &[f64], frames: &Schedule) -> wire::RunHeader {
+    let c = &plan.config;
+    wire::RunHeader {
+        format_version: softjam_schema::FORMAT_VERSION,
+        softjam_version: VERSION.into(),
+        git_commit: GIT_COMMIT.into(),
+        config_toml: c.to_toml(),
+        seed: c.seed,
+        dim: plan.dim as u32,
+        n: radii.len() as u64,
+        box_side,
+        phi: softjam_core::geometry::packing_fraction(plan.dim, radii, box_side),
+        radii: radii.to_vec(),
+        units: Some(wire::Units {
+            length: "small-particle radius R_s = 1".into(),
+            time: "drag / modulus, zeta = G = 1".into(),
+            energy: "pair energy (1 - r/D)^2, V per particle".into(),
+        }),
+        schedule: Some(wire::RecordingSchedule {
+            frame_times: frames.times().to_vec(),
+            diagnostics_every: c.record.diagnostics_every,
+            tracers_every: 0,
+            tracer_windows: Vec::new(),
+            checkpoint_every_steps: c.record.checkpoint_every_steps,
+        }),
+        position_convention: "wrapped_with_images".into(),
+        velocity_precision: c.record.velocities.clone(),
+        log_time_convention: "log_time = round(t * 1e9) ns: simulated time shows as seconds".into(),
+        tracer_ids: Vec::new(),
+        t_start: 0.0,
+        step_start: 0,
+    }
+}
+
+pub fn record_options(c: &RunConfig) -> Result<RecordOptions> {
+    Ok(RecordOptions {
+        compression: c
+            .record
+            .compression
+            .parse::<Compression>()
+            .map_err(anyhow::Error::msg)?,
+        chunk_size: c.record.chunk_size,
+        flush_every: Duration::from_secs_f64(c.record.flush_seconds),
+        f32_velocities: c.record.velocities == "f32",
+        frames_in_flight: 2,
+    })
+}
+
+/// The plan a recording was made with (its header holds the fully resolved configuration).
+pub fn plan_of(r: &Replay) -> Result<Plan> {
+    let c = RunConfig::from_toml(&r.header().config_toml)
+        .with_context(|| format!("the configuration in {}", r.path().display()))?;
+    Ok(c.validate()?)
+}
+
+/// `softjam-sim inspect`.
+pub fn inspect(path: &Path) -> Result<()> {
+    let r = Replay::open(path)?;
+    let h = r.header();
+    let st = r.stats()?;
+    println!("file        {}", path.display());
+    println!(
+        "softjam     {} (commit {}), format v{}",
+        h.softjam_version, h.git_commit, h.format_version
+    );
+    println!(
+        "system      d = {}, N = {}, L = {:.6}, phi = {:.6}, seed = {}",
+        h.dim, h.n, h.box_side, h.phi, h.seed
+    );
+    println!(
+        "positions   {}; velocities {}",
+        h.position_convention, h.velocity_precision
+    );
+    if let Some(s) = &h.schedule {
+        println!(
+            "schedule    {} frame times, diagnostics every {} steps, checkpoints every {} steps",
+            s.frame_times.len(),
+            s.diagnostics_every,
+            s.checkpoint_every_steps
+        );
+    }
+    println!("time span   t = {:.6e} .. {:.6e}", st.t_first, st.t_last);
+    println!("{:<14} {:>10} {:>16}", "topic", "messages", "bytes");
+    for (t, s) in &st.topics {
+        println!("{:<14} {:>10} {:>16}", t, s.messages, s.bytes);
+    }
+    println!(
+        "size        {} bytes on disk, {} bytes of messages, compression ratio {:.2}",
+        st.file_bytes,
+        st.message_bytes,
+        st.message_bytes as f64 / st.file_bytes.max(1) as f64
+    );
+    match (&st.truncated, st.finished) {
+        (None, true) => println!("finished    yes (summary, chunk index and statistics present)"),
+        (None, false) => println!("finished    no: no summary section (recover it with `softjam-sim recover`)"),
+        (Some(why), _) => println!("finished    no: {why}\n            (`softjam-sim recover` rewrites the readable part with a summary; `resume` continues from its last checkpoint)"),
+    }
+    Ok(())
+}
+
+/// Copies the readable messages of `input` that `keep` accepts into `rec` (not the header,
+/// which the recorder writes itself). Returns (copied, truncation reason).
+pub fn copy_messages<const D: usize>(
+    r: &Replay,
+    rec: &Recorder<D>,
+    keep: impl Fn(&softjam_record::Sample) -> bool,
+) -> Result<(u64, Option<String>)> {
+    let mut n = 0;
+    for s in r.samples()? {
+        match s {
+            Ok(s) if s.topic == topics::HEADER => {}
+            Ok(s) => {
+                if keep(&s) {
+                    rec.raw(&s.topic, s.log_time, s.sequence, s.data)?;
+                    n += 1;
+                }
+            }
+            Err(e @ ReplayError::Truncated { .. }) => return Ok((n, Some(e.to_string()))),
+            Err(e) => return Err(e.into()),
+        }
+    }
+    Ok((n, None))
+}
+
+/// `softjam-sim recover in out`: the readable part of a damaged recording, finished properly.
+pub fn recover(input: &Path, output: &Path) -> Result<()> {
+    if input == output {
+        bail!("recover writes a new file: give an output path other than the input");
+    }
+    let r = Replay::open(input)?;
+    let plan = plan_of(&r)?;
+    let opts = record_options(&plan.config)?;
+    let (n, why) = match r.dim() {
+        2 => {
+            let rec = Recorder::<2>::create(output, r.header(), &opts)?;
+            let out = copy_messages(&r, &rec, |_| true)?;
+            rec.finish()?;
+            out
+        }
+        3 => {
+            let rec = Recorder::<3>::create(output, r.header(), &opts)?;
+            let out = copy_messages(&r, &rec, |_| true)?;
+            rec.finish()?;
+            out
+        }
+        d => bail!("{} records d = {d}", input.display()),
+    };
+    println!(
+        "recovered {n} messages from {} into {}",
+        input.display(),
+        output.display()
+    );
+    match why {
+        Some(w) => println!("the input ends early: {w}"),
+        None => println!("the input was readable to its end"),
+    }
+    Ok(())
+}
+
+/// Where `resume` writes: a sibling temporary file, renamed over the target when done.
+pub fn partial_path(target: &Path) -> PathBuf {
+    let mut s = target.as_os_str().to_owned();
+    s.push(".partial");
+    PathBuf::from(s)
+}
+
+/// Estimated bytes of a recording of this plan before compression, and the steps it assumes.
+pub fn estimate_bytes(plan: &Plan, n: usize, frames: usize) -> (u64, u64) {
+    let c = &plan.config;
+    let d = plan.dim as u64;
+    let n = n as u64;
+    let vel = if c.record.velocities == "f32" { 4 } else { 8 };
+    // positions f64, images as zig-zag varints (1 byte while |image| < 64), velocities.
+    let frame = n * d * (8 + 1 + vel) + 64;
+    let steps = match plan.time_step {
+        softjam_sim::TimeStep::Fixed(dt) => (c.t_end / dt).ceil() as u64,
+        // At least t_end / Δt_max steps; early steps are shorter (a / v_max), so add a tenth.
+        softjam_sim::TimeStep::Adaptive { cap: Some(m), .. } => (c.t_end / m * 1.1).ceil() as u64,
+        softjam_sim::TimeStep::Adaptive { cap: None, .. } => (c.t_end * 10.0).ceil() as u64,
+    };
+    let steps = c.steps.map_or(steps, |s| s.min(steps));
+    let diag = steps / c.record.diagnostics_every.max(1) * 90;
+    let checkpoints = if c.record.checkpoint_every_steps > 0 {
+        steps / c.record.checkpoint_every_steps
+    } else {
+        0
+    };
+    let checkpoint = n * (4 + 8 + 8 * d + 2 * d + 8 * d) + 64;
+    (
+        frames as u64 * frame + diag + checkpoints * checkpoint + n * 8,
+        steps,
+    )
+}

@@ -1,0 +1,163 @@
+//! Nothing lost: a recording survives SIGTERM (checkpoint + finished file) and SIGKILL
+//! (readable up to its last chunk), and `resume` continues either bit for bit.
+
+use softjam_record::Replay;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant, SystemTime};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_softjam-sim"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("softjam-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d.join(name)
+}
+
+fn config(dir: &Path) -> PathBuf {
+    let p = dir.with_extension("toml");
+    std::fs::write(
+        &p,
+        "version = 1\nn = 8192\nt_end = 400.0\nseed = 4\n[frames]\nper_decade = 5\n\
+         [record]\ncheckpoint_every_steps = 300\nflush_seconds = 0.05\nchunk_size = 65536\n",
+    )
+    .expect("config");
+    p
+}
+
+/// (topic, log_time, sequence, data) of every message but the header.
+fn messages(p: &Path) -> Vec<(String, u64, u32, Vec<u8>)> {
+    Replay::open(p)
+        .expect("open")
+        .samples()
+        .expect("samples")
+        .map(|s| s.expect("readable to the end"))
+        .filter(|s| s.topic != "/header")
+        .map(|s| (s.topic, s.log_time, s.sequence, s.data))
+        .collect()
+}
+
+fn full_run(cfg: &Path, out: &Path) {
+    let o = bin().args(["run", "--quiet", "--config"]).arg(cfg).arg("--out").arg(out).output().expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// A delay in [lo, hi) ms that differs from run to run; printed so a failure can be replayed.
+fn random_delay(lo: u64, hi: u64) -> Duration {
+    let nanos = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos() as u64);
+    let ms = lo + nanos % (hi - lo);
+    eprintln!("stopping the run after {ms} ms");
+    Duration::from_millis(ms)
+}
+
+fn assert_same(a: &Path, b: &Path) {
+    let (ma, mb) = (messages(a), messages(b));
+    assert_eq!(ma.len(), mb.len(), "message counts differ");
+    for (i, (x, y)) in ma.iter().zip(&mb).enumerate() {
+        assert!(x == y, "message {i} differs: {} t={} step={} vs {} t={} step={}", x.0, x.1, x.2, y.0, y.1, y.2);
+    }
+}
+
+fn start_and_stop(cfg: &Path, out: &Path, signal: &str) -> bool {
+    let mut child = bin()
+        .args(["run", "--quiet", "--config"])
+        .arg(cfg)
+        .arg("--out")
+        .arg(out)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("spawn");
+    std::thread::sleep(random_delay(150, 900));
+    if let Ok(Some(_)) = child.try_wait() {
+        return false; // finished before the signal: nothing to test this time
+    }
+    let pid = child.id().to_string();
+    let ok = Command::new("kill").args([signal, &pid]).status().expect("kill").success();
+    assert!(ok);
+    let t = Instant::now();
+    let status = child.wait().expect("wait");
+    assert!(t.elapsed() < Duration::from_secs(20));
+    if signal == "-TERM" {
+        assert!(status.success(), "a run stopped by SIGTERM exits cleanly");
+    }
+    true
+}
+
+#[test]
+fn sigterm_checkpoints_finishes_and_resumes_bit_for_bit() {
+    let a = tmp("term-a.mcap");
+    let cfg = config(&tmp("term"));
+    full_run(&cfg, &a);
+    let b = tmp("term-b.mcap");
+    if !start_and_stop(&cfg, &b, "-TERM") {
+        eprintln!("the run ended before SIGTERM; nothing interrupted");
+        return;
+    }
+    let r = Replay::open(&b).expect("open");
+    assert!(r.is_finished(), "SIGTERM leaves a finished file");
+    assert!(r.last_checkpoint::<2>().expect("read").is_some(), "and a checkpoint");
+    drop(r);
+    let c = tmp("term-c.mcap");
+    let o = bin().args(["resume", "--quiet"]).arg(&b).arg("--out").arg(&c).output().expect("resume");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_same(&a, &c);
+    // Resuming in place rewrites the input.
+    let o = bin().args(["resume", "--quiet"]).arg(&b).output().expect("resume in place");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_same(&a, &b);
+}
+
+#[test]
+fn sigkill_leaves_a_readable_prefix_that_resumes_bit_for_bit() {
+    let a = tmp("kill-a.mcap");
+    let cfg = config(&tmp("kill"));
+    full_run(&cfg, &a);
+    let b = tmp("kill-b.mcap");
+    if !start_and_stop(&cfg, &b, "-KILL") {
+        eprintln!("the run ended before SIGKILL; nothing interrupted");
+        return;
+    }
+    let r = Replay::open(&b).expect("the first chunk holds the header");
+    assert!(!r.is_finished());
+    let (rows, why) = r.diagnostics(true).expect("prefix");
+    assert!(why.is_some() || !rows.is_empty());
+    let has_checkpoint = r.last_checkpoint::<2>().expect("read").is_some();
+    drop(r);
+    let recovered = tmp("kill-recovered.mcap");
+    let o = bin().arg("recover").arg(&b).arg(&recovered).output().expect("recover");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(Replay::open(&recovered).expect("open").is_finished());
+    let c = tmp("kill-c.mcap");
+    let o = bin().args(["resume", "--quiet"]).arg(&b).arg("--out").arg(&c).output().expect("resume");
+    if !has_checkpoint {
+        assert!(!o.status.success());
+        assert!(String::from_utf8_lossy(&o.stderr).contains("no checkpoint"));
+        return;
+    }
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_same(&a, &c);
+}
+
+#[test]
+fn inspect_reports_an_unfinished_file_and_a_garbage_one() {
+    let a = tmp("insp.mcap");
+    let cfg = config(&tmp("insp"));
+    full_run(&cfg, &a);
+    let o = bin().arg("inspect").arg(&a).output().expect("inspect");
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(s.contains("finished    yes") && s.contains("/frames") && s.contains("N = 8192"), "{s}");
+    let bytes = std::fs::read(&a).expect("read");
+    let cut = tmp("insp-cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("write");
+    let o = bin().arg("inspect").arg(&cut).output().expect("inspect");
+    let s = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success() && s.contains("finished    no"), "{s}");
+    let junk = tmp("junk.mcap");
+    std::fs::write(&junk, b"nope").expect("write");
+    let o = bin().arg("inspect").arg(&junk).output().expect("inspect");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("not an MCAP recording") && !e.contains("panicked"), "{e}");
+}
