@@ -63,6 +63,13 @@ def main(mcap_path, csv_path, expected_path):
     for c in cps:
         assert len(c.ids) == header.n and len(c.positions) == header.n * header.dim
         assert sorted(c.ids) == list(range(header.n))
+    # Tracer samples: sorted ids that include every tracer of the header, arrays per id.
+    tracers = [m for _, m in by_topic.get("/tracers", [])]
+    assert len(tracers) == expected["tracer_samples"], len(tracers)
+    for s in tracers:
+        ids = list(s.ids)
+        assert ids == sorted(ids) and set(header.tracer_ids) <= set(ids)
+        assert len(s.positions) == len(ids) * header.dim == len(s.velocities)
     print(f"python mcap reader: {sum(len(v) for v in by_topic.values())} messages on "
           f"{sorted(by_topic)} decoded and checked")
 

@@ -13,7 +13,7 @@ fn python_mcap_reads_every_topic() {
     };
     let dir = temp_dir("interop");
     let cfg = dir.join("run.toml");
-    std::fs::write(&cfg, "version = 1\nn = 1024\nt_end = 30.0\n[frames]\nper_decade = 3\n[record]\ncheckpoint_every_steps = 100\n").expect("config");
+    std::fs::write(&cfg, "version = 1\nn = 1024\nt_end = 30.0\n[frames]\nper_decade = 3\n[record]\ncheckpoint_every_steps = 100\n[record.tracers]\ncount = 4\nevery = 20\n").expect("config");
     let (mcap, csv) = (dir.join("run.mcap"), dir.join("run.csv"));
     let o = Command::new(binary("softjam-sim")).args(["run", "--quiet", "--config"]).arg(&cfg).arg("--out").arg(&mcap).arg("--csv").arg(&csv).output().expect("run");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -28,11 +28,15 @@ fn python_mcap_reads_every_topic() {
         }
         times.push(f.t);
     }
-    let checkpoints = r.stats().expect("stats").topics.get("/checkpoints").map_or(0, |t| t.messages);
+    let st = r.stats().expect("stats");
+    let checkpoints = st.topics.get("/checkpoints").map_or(0, |t| t.messages);
+    let tracer_samples = st.topics.get("/tracers").map_or(0, |t| t.messages);
+    assert!(tracer_samples > 5);
+    assert_eq!(r.tracer_samples::<2>().expect("tracers").count() as u64, tracer_samples);
     assert!(checkpoints > 0 && times.len() > 3);
     let expected = serde_json::json!({
         "n": 1024, "dim": 2, "frame_times": times, "unwrapped_position_sum": pos,
-        "velocity_sum": vel, "checkpoints": checkpoints,
+        "velocity_sum": vel, "checkpoints": checkpoints, "tracer_samples": tracer_samples,
     });
     let exp = dir.join("expected.json");
     std::fs::write(&exp, expected.to_string()).expect("write");

@@ -15,7 +15,7 @@ pub use geometry::{box_length, species_radii, R_LARGE, R_SMALL};
 pub use neighbour::{NeighbourError, VerletList};
 pub use pbc::PeriodicBox;
 pub use potential::{Harmonic, PairPotential};
-pub use record_types::{Checkpoint, Diagnostics, Observer, ObserverError};
+pub use record_types::{Checkpoint, Diagnostics, Observer, ObserverError, TracerSample};
 
 /// A position or velocity in d dimensions.
 pub type Vector<const D: usize> = [f64; D];

@@ -41,12 +41,31 @@ pub struct Checkpoint<const D: usize> {
     pub previous: Option<(f64, f64)>,
 }
 
+/// The tracer particles and every particle within `radius` of one of them at one step, in
+/// identity order: enough to compute the tracers' D² and dV_i/dt offline.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TracerSample<const D: usize> {
+    pub step: u64,
+    pub t: f64,
+    pub box_side: f64,
+    pub radius: f64,
+    /// Sorted particle ids (tracers and their neighbours).
+    pub ids: Vec<u32>,
+    pub positions: Vec<Vector<D>>,
+    pub images: Vec<[i32; D]>,
+    pub velocities: Vec<Vector<D>>,
+}
+
 pub type ObserverError = Box<dyn std::error::Error + Send + Sync>;
 
 /// Where diagnostics and frames go (a recorder, a live viewer, a progress bar).
 pub trait Observer<const D: usize> {
     fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), ObserverError>;
     fn frame(&mut self, _f: &crate::Frame<D>) -> Result<(), ObserverError> {
+        Ok(())
+    }
+    /// Tracer particles with their neighbourhoods, at the steps the schedule asks for.
+    fn tracers(&mut self, _s: &TracerSample<D>) -> Result<(), ObserverError> {
         Ok(())
     }
     /// The state at the top of a step, before anything of that step was emitted.

@@ -210,3 +210,25 @@ fn energy_rate_is_finite_difference_2d() {
 fn energy_rate_is_finite_difference_3d() {
     energy_rate_is_finite_difference::<3>(0.75);
 }
+
+#[test]
+fn radius_queries_are_brute_force() {
+    let (pos, _, bx) = random_config::<2>(2000, 0.9, 3);
+    let q = softjam_core::neighbour::RadiusQuery::new(&pos, &bx, 3.0).expect("wide box");
+    let bf = brute_force(&pos, &bx, |_, _| 9.0);
+    for i in (0..2000).step_by(37) {
+        let mut got = Vec::new();
+        q.around(i, &mut got);
+        got.sort_unstable();
+        assert_eq!(got, bf[i]);
+    }
+    let (pos, _, bx) = random_config::<3>(300, 0.7, 3);
+    let q = softjam_core::neighbour::RadiusQuery::new(&pos, &bx, 3.0).expect("wide box");
+    let bf = brute_force(&pos, &bx, |_, _| 9.0);
+    for i in (0..300).step_by(7) {
+        let mut got = Vec::new();
+        q.around(i, &mut got);
+        got.sort_unstable();
+        assert_eq!(got, bf[i]);
+    }
+}

@@ -5,7 +5,7 @@ use crate::fail_stop::FailStop;
 use crate::{log_time, topics, RecordError};
 use mcap::records::{MessageHeader, Metadata};
 use prost::Message;
-use softjam_core::{Checkpoint, Diagnostics, Frame, Observer, ObserverError};
+use softjam_core::{Checkpoint, Diagnostics, Frame, Observer, ObserverError, TracerSample};
 use softjam_schema::{convert, names, wire, FILE_DESCRIPTOR_SET};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -274,6 +274,9 @@ impl<const D: usize> Observer<D> for Recorder<D> {
     }
     fn checkpoint(&mut self, c: &Checkpoint<D>) -> Result<(), ObserverError> {
         Ok(Recorder::checkpoint(self, c)?)
+    }
+    fn tracers(&mut self, s: &TracerSample<D>) -> Result<(), ObserverError> {
+        Ok(Recorder::tracers(self, convert::tracers_to_wire(s))?)
     }
 }
 

@@ -233,6 +233,16 @@ impl Replay {
         }))
     }
 
+    /// Tracer samples in time order.
+    pub fn tracer_samples<const D: usize>(&self) -> Result<impl Iterator<Item = Result<softjam_core::TracerSample<D>, ReplayError>> + '_, ReplayError> {
+        self.check_dim::<D>()?;
+        let p = self.path.display().to_string();
+        Ok(self.topic::<wire::TracerSample>(topics::TRACERS)?.map(move |w| {
+            let w = w?;
+            convert::tracers_from_wire::<D>(&w).map_err(|source| ReplayError::Wire { path: p.clone(), source })
+        }))
+    }
+
     /// The frame whose time is nearest t.
     pub fn frame_nearest<const D: usize>(&self, t: f64) -> Result<Frame<D>, ReplayError> {
         let target = crate::log_time(t);

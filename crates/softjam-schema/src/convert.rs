@@ -170,6 +170,37 @@ pub fn checkpoint_from_wire<const D: usize>(
     })
 }
 
+pub fn tracers_to_wire<const D: usize>(s: &softjam_core::TracerSample<D>) -> wire::TracerSample {
+    wire::TracerSample {
+        step: s.step,
+        t: s.t,
+        dim: D as u32,
+        box_side: s.box_side,
+        radius: s.radius,
+        ids: s.ids.clone(),
+        positions: flatten(&s.positions),
+        images: flatten(&s.images),
+        velocities: flatten(&s.velocities),
+    }
+}
+
+pub fn tracers_from_wire<const D: usize>(w: &wire::TracerSample) -> Result<softjam_core::TracerSample<D>, WireError> {
+    if w.dim as usize != D {
+        return Err(WireError::Dimension { what: "tracer sample", expected: D, found: w.dim });
+    }
+    let n = w.ids.len();
+    Ok(softjam_core::TracerSample {
+        step: w.step,
+        t: w.t,
+        box_side: w.box_side,
+        radius: w.radius,
+        ids: w.ids.clone(),
+        positions: unflatten("tracer positions", &w.positions, n)?,
+        images: unflatten("tracer images", &w.images, n)?,
+        velocities: unflatten("tracer velocities", &w.velocities, n)?,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -137,6 +137,36 @@ pub struct Window {
     pub every: f64,
 }
 
+/// `[record.tracers]`: the tracer stream for intermittency (D² and dV_i/dt of a few particles
+/// at every sampled step).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TracerConfig {
+    /// How many tracer particles (0: no tracer stream).
+    pub count: u64,
+    /// Seed of the choice of tracers (independent of the run's seed).
+    pub seed: u64,
+    /// A sample every this many steps inside the windows.
+    pub every: u64,
+    /// Windows of simulated time `[[start, end], ...]`; empty means the whole run.
+    pub windows: Vec<[f64; 2]>,
+    /// Neighbours within this distance of a tracer are recorded with it (3 for D²).
+    pub radius: f64,
+}
+
+impl Default for TracerConfig {
+    fn default() -> Self {
+        Self { count: 0, seed: 0, every: 10, windows: Vec::new(), radius: 3.0 }
+    }
+}
+
+impl TracerConfig {
+    /// True when a tracer sample is due at (step, t).
+    pub fn due(&self, step: u64, t: f64) -> bool {
+        self.count > 0 && step % self.every.max(1) == 0 && (self.windows.is_empty() || self.windows.iter().any(|w| t >= w[0] && t <= w[1]))
+    }
+}
+
 /// `[record]`: how the recording is written.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -153,6 +183,7 @@ pub struct RecordConfig {
     pub velocities: String,
     /// A checkpoint every this many steps (0: only when interrupted).
     pub checkpoint_every_steps: u64,
+    pub tracers: TracerConfig,
 }
 
 impl Default for RecordConfig {
@@ -164,6 +195,7 @@ impl Default for RecordConfig {
             diagnostics_every: 1,
             velocities: "f64".into(),
             checkpoint_every_steps: 10_000,
+            tracers: TracerConfig::default(),
         }
     }
 }
@@ -425,6 +457,21 @@ impl RunConfig {
         }
         if r.diagnostics_every == 0 {
             return Err(invalid("record.diagnostics_every", 0, "must be at least 1"));
+        }
+        let tr = &r.tracers;
+        if tr.count > 0 {
+            if !file_init && tr.count > self.n {
+                return Err(invalid("record.tracers.count", tr.count, format!("at most n = {}", self.n)));
+            }
+            if tr.every == 0 {
+                return Err(invalid("record.tracers.every", 0, "must be at least 1"));
+            }
+            if !(tr.radius > 0.0 && tr.radius.is_finite()) {
+                return Err(invalid("record.tracers.radius", tr.radius, "must be positive and finite"));
+            }
+            if let Some(w) = tr.windows.iter().find(|w| !(w[0] >= 0.0 && w[1] >= w[0])) {
+                return Err(invalid("record.tracers.windows", format!("[{}, {}]", w[0], w[1]), "each window needs 0 ≤ start ≤ end"));
+            }
         }
         let n = self.n as usize;
         Ok(Plan {

@@ -77,6 +77,8 @@ pub fn run<const D: usize>(
     let n = sys.len() as f64;
     let every = c.record.checkpoint_every_steps;
     let diag_every = c.record.diagnostics_every.max(1);
+    let tracer_cfg = &c.record.tracers;
+    let tracers = crate::system::choose_tracers(sys.len(), tracer_cfg.count as usize, tracer_cfg.seed);
     let mut step = start.step;
     let mut t = start.t;
     let mut prev = start.previous;
@@ -146,6 +148,12 @@ pub fn run<const D: usize>(
             let f = sys.frame(step, t);
             for o in observers.iter_mut() {
                 o.frame(&f).map_err(SimError::Observer)?;
+            }
+        }
+        if tracer_cfg.due(step, t) {
+            let sample = sys.tracer_sample(&tracers, tracer_cfg.radius, step, t)?;
+            for o in observers.iter_mut() {
+                o.tracers(&sample).map_err(SimError::Observer)?;
             }
         }
         if let Some(reason) = reason {

@@ -4,7 +4,8 @@ use rayon::prelude::*;
 use softjam_core::fields::{force_pass, pair_inverse_diameters, ForceSums, PairScratch, CHUNK};
 use softjam_core::neighbour::cell_order;
 use softjam_core::rng::{normal_pair, Purpose};
-use softjam_core::{Checkpoint, Frame, Harmonic, NeighbourError, PeriodicBox, Vector, VerletList};
+use softjam_core::neighbour::RadiusQuery;
+use softjam_core::{Checkpoint, Frame, Harmonic, NeighbourError, PeriodicBox, TracerSample, Vector, VerletList};
 
 /// Particles, their forces and the neighbour list. Arrays are kept in cell order (re-sorted
 /// at every list rebuild) for locality; `ids` maps back to the stable particle identity.
@@ -192,6 +193,37 @@ impl<const D: usize> System<D> {
         f
     }
 
+    /// The tracers (by identity) and every particle within `radius` of one, in identity order.
+    pub fn tracer_sample(&self, tracers: &[u32], radius: f64, step: u64, t: f64) -> Result<TracerSample<D>, NeighbourError> {
+        let q = RadiusQuery::new(&self.pos, &self.bx, radius)?;
+        let mut slot = vec![0u32; self.len()];
+        for (i, &id) in self.ids.iter().enumerate() {
+            slot[id as usize] = i as u32;
+        }
+        let mut near = Vec::new();
+        let mut members: Vec<u32> = Vec::with_capacity(tracers.len() * 16);
+        for &id in tracers {
+            let i = slot[id as usize] as usize;
+            near.clear();
+            q.around(i, &mut near);
+            members.push(id);
+            members.extend(near.iter().map(|&j| self.ids[j as usize]));
+        }
+        members.sort_unstable();
+        members.dedup();
+        let at = |id: &u32| slot[*id as usize] as usize;
+        Ok(TracerSample {
+            step,
+            t,
+            box_side: self.bx.side(),
+            radius,
+            positions: members.iter().map(|id| self.pos[at(id)]).collect(),
+            images: members.iter().map(|id| self.img[at(id)]).collect(),
+            velocities: members.iter().map(|id| self.forces[at(id)]).collect(),
+            ids: members,
+        })
+    }
+
     /// The state at the top of a step, enough to resume bit for bit.
     pub fn checkpoint(&self, step: u64, t: f64, previous: Option<(f64, f64)>) -> Checkpoint<D> {
         Checkpoint {
@@ -278,4 +310,13 @@ fn add_noise<const D: usize>(step: &mut [f64; D], amp: f64, n: Noise, id: u32) {
 fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
     let out: Vec<T> = order.par_iter().map(|&o| v[o as usize]).collect();
     *v = out;
+}
+
+/// The tracer particles: the `count` identities with the smallest hash of (seed, id), sorted.
+pub fn choose_tracers(n: usize, count: usize, seed: u64) -> Vec<u32> {
+    let mut keyed: Vec<(u64, u32)> = (0..n as u32).map(|id| (softjam_core::rng::bits(seed, Purpose::TracerChoice, 0, u64::from(id)), id)).collect();
+    keyed.sort_unstable();
+    let mut ids: Vec<u32> = keyed.into_iter().take(count.min(n)).map(|(_, id)| id).collect();
+    ids.sort_unstable();
+    ids
 }

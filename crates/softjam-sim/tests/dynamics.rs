@@ -12,6 +12,7 @@ use std::sync::atomic::AtomicBool;
 struct Keep {
     diags: Vec<Diagnostics>,
     frames: Vec<Frame<2>>,
+    tracers: Vec<softjam_core::TracerSample<2>>,
 }
 
 impl Observer<2> for Keep {
@@ -21,6 +22,10 @@ impl Observer<2> for Keep {
     }
     fn frame(&mut self, f: &Frame<2>) -> Result<(), ObserverError> {
         self.frames.push(f.clone());
+        Ok(())
+    }
+    fn tracers(&mut self, s: &softjam_core::TracerSample<2>) -> Result<(), ObserverError> {
+        self.tracers.push(s.clone());
         Ok(())
     }
 }
@@ -225,4 +230,38 @@ fn thermal_swell_ends_at_the_target_packing() {
         keep.diags[0].energy > 0.0,
         "swelling to φ = 0.9 makes overlaps"
     );
+}
+
+/// Tracer samples hold exactly the tracers and every particle within the radius of one, with
+/// the same positions and velocities as a frame taken at the same step.
+#[test]
+fn tracer_samples_hold_each_tracer_neighbourhood() {
+    let mut c = RunConfig { n: 3000, t_end: 4.0, ..RunConfig::default() };
+    c.record.tracers.count = 7;
+    c.record.tracers.every = 1;
+    c.record.tracers.windows = vec![[1.0, 3.0]];
+    let (keep, _) = run_config(c, &Schedule::new(vec![1.0, 2.0, 3.0]));
+    let tracers = softjam_sim::system::choose_tracers(3000, 7, 0);
+    assert_eq!(tracers.len(), 7);
+    assert!(keep.tracers.iter().all(|s| s.t >= 1.0 && s.t <= 3.0));
+    assert_eq!(keep.frames.len(), 3);
+    for f in &keep.frames {
+        let s = keep.tracers.iter().find(|s| s.step == f.step).expect("a sample at each frame step");
+        let bx = PeriodicBox::<2>::new(f.box_side);
+        let mut expect: Vec<u32> = (0..3000u32)
+            .filter(|&j| {
+                tracers.iter().any(|&i| {
+                    let d = bx.delta(&f.positions[i as usize], &f.positions[j as usize]);
+                    i == j || d[0] * d[0] + d[1] * d[1] < 9.0
+                })
+            })
+            .collect();
+        expect.sort_unstable();
+        assert_eq!(s.ids, expect);
+        for (k, &id) in s.ids.iter().enumerate() {
+            assert_eq!(s.positions[k], f.positions[id as usize]);
+            assert_eq!(s.velocities[k], f.velocities[id as usize]);
+            assert_eq!(s.images[k], f.images[id as usize]);
+        }
+    }
 }
