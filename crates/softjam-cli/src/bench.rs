@@ -18,8 +18,8 @@ pub struct BenchArgs {
     /// Small sizes only (a smoke run, not a measurement).
     #[arg(long)]
     pub quick: bool,
-    /// Protocols to run: `peer`, `late`.
-    #[arg(long, value_delimiter = ',', default_value = "peer,late")]
+    /// Protocols to run: `peer`, `late`, `record` (recording overhead at N = 2^18, d = 2).
+    #[arg(long, value_delimiter = ',', default_value = "peer,late,record")]
     pub protocol: Vec<String>,
     /// Thread counts to measure.
     #[arg(long, value_delimiter = ',', default_value = "1,2")]
@@ -138,6 +138,87 @@ fn one<const D: usize>(
     })
 }
 
+#[derive(Serialize, Debug, Clone)]
+pub struct RecordRow {
+    pub protocol: String,
+    pub n: usize,
+    pub threads: usize,
+    pub steps: u64,
+    pub frames: u64,
+    pub wall_s_without: f64,
+    pub wall_s_with: f64,
+    /// wall_with / wall_without − 1.
+    pub overhead: f64,
+    pub file_bytes: u64,
+    pub frame_bytes_per_particle_on_disk: f64,
+    pub write_mb_per_s: f64,
+}
+
+/// The same run (fixed Δt = 0.05 to t = 30, the default frame schedule, diagnostics every
+/// step) with and without the recorder; medians of alternating repeats.
+fn record_overhead(n: usize, threads: usize, reps: usize) -> Result<RecordRow> {
+    use softjam_sim::init::{configuration, initial_system};
+    let cfg = softjam_sim::RunConfig { n: n as u64, dt: Some(DT), t_end: 30.0, skin: SKIN, ..Default::default() };
+    let plan = cfg.validate()?;
+    let schedule = crate::simulate::frame_schedule(&plan);
+    let dir = std::env::temp_dir().join(format!("softjam-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("bench.mcap");
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let (mut without, mut with) = (Vec::new(), Vec::new());
+    let mut last = None;
+    for _ in 0..reps {
+        for recorded in [false, true] {
+            let conf = configuration::<2>(&plan)?;
+            let mut sys = initial_system(&plan, &conf)?;
+            let stop = std::sync::atomic::AtomicBool::new(false);
+            let t0 = Instant::now();
+            let out = pool.install(|| -> Result<_> {
+                if recorded {
+                    let header = crate::recording::run_header(&plan, conf.box_side, &conf.radii, &schedule);
+                    let mut rec = softjam_record::Recorder::<2>::create(&path, &header, &crate::recording::record_options(&plan.config)?)?;
+                    let s = softjam_sim::run(&plan, &mut sys, &schedule, &mut [&mut rec], &stop, Default::default())?;
+                    Ok((s, Some(rec.finish()?)))
+                } else {
+                    Ok((softjam_sim::run(&plan, &mut sys, &schedule, &mut [], &stop, Default::default())?, None))
+                }
+            })?;
+            let dt = t0.elapsed().as_secs_f64();
+            if recorded {
+                with.push(dt);
+                last = Some(out);
+            } else {
+                without.push(dt);
+            }
+        }
+    }
+    let med = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (a, b) = (med(&mut without), med(&mut with));
+    let (summary, rec) = last.ok_or_else(|| anyhow::anyhow!("no repeat ran"))?;
+    let rec = rec.ok_or_else(|| anyhow::anyhow!("no recording summary"))?;
+    let st = softjam_record::Replay::open(&path)?.stats()?;
+    let non_frame: u64 = st.topics.iter().filter(|(t, _)| t.as_str() != "/frames").map(|(_, s)| s.bytes).sum();
+    let frames = st.topics.get("/frames").map_or(0, |s| s.messages);
+    let on_disk_frames = rec.bytes_on_disk.saturating_sub(non_frame) as f64;
+    std::fs::remove_dir_all(&dir).ok();
+    Ok(RecordRow {
+        protocol: "record".into(),
+        n,
+        threads,
+        steps: summary.steps,
+        frames,
+        wall_s_without: a,
+        wall_s_with: b,
+        overhead: b / a - 1.0,
+        file_bytes: rec.bytes_on_disk,
+        frame_bytes_per_particle_on_disk: on_disk_frames / (frames.max(1) as f64 * n as f64),
+        write_mb_per_s: rec.message_bytes as f64 / rec.busy_s.max(1e-9) / 1e6,
+    })
+}
+
 pub fn main(args: &BenchArgs) -> Result<()> {
     let mut rows = Vec::new();
     if !args.json {
@@ -157,9 +238,26 @@ pub fn main(args: &BenchArgs) -> Result<()> {
     }
     for protocol in &args.protocol {
         anyhow::ensure!(
-            protocol == "peer" || protocol == "late",
-            "unknown protocol `{protocol}`: allowed are `peer` and `late`"
+            matches!(protocol.as_str(), "peer" | "late" | "record"),
+            "unknown protocol `{protocol}`: allowed are `peer`, `late`, `record`"
         );
+        if protocol == "record" {
+            let n = if args.quick { 1 << 12 } else { args.n.unwrap_or(1 << 18) };
+            for &th in &args.threads {
+                let r = record_overhead(n, th, if args.quick { 1 } else { 3 })?;
+                if args.json {
+                    println!("{}", serde_json::to_string(&r)?);
+                } else {
+                    println!(
+                        "record   N = {} threads {}: {} steps, {} frames; {:.3} s without, {:.3} s with recording: \
+                         overhead {:+.1} %; {:.1} bytes/particle/frame on disk; {} bytes; writer {:.0} MB/s of messages while busy",
+                        r.n, r.threads, r.steps, r.frames, r.wall_s_without, r.wall_s_with, 100.0 * r.overhead,
+                        r.frame_bytes_per_particle_on_disk, r.file_bytes, r.write_mb_per_s
+                    );
+                }
+            }
+            continue;
+        }
         for (d, n, phi) in cases(args, protocol) {
             for &th in &args.threads {
                 let r = match d {

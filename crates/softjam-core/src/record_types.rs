@@ -61,7 +61,8 @@ pub type ObserverError = Box<dyn std::error::Error + Send + Sync>;
 /// Where diagnostics and frames go (a recorder, a live viewer, a progress bar).
 pub trait Observer<const D: usize> {
     fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), ObserverError>;
-    fn frame(&mut self, _f: &crate::Frame<D>) -> Result<(), ObserverError> {
+    /// Frames are shared (`Arc`) so that an output can keep one without copying it.
+    fn frame(&mut self, _f: &std::sync::Arc<crate::Frame<D>>) -> Result<(), ObserverError> {
         Ok(())
     }
     /// Tracer particles with their neighbourhoods, at the steps the schedule asks for.

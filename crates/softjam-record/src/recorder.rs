@@ -71,11 +71,13 @@ pub struct RecordSummary {
     /// Bytes of message data before compression.
     pub message_bytes: u64,
     pub frames: u64,
+    /// Seconds the writer thread spent encoding, compressing and writing.
+    pub busy_s: f64,
 }
 
 enum Job<const D: usize> {
     Diagnostics(Diagnostics),
-    Frame(Frame<D>),
+    Frame(Arc<Frame<D>>),
     Checkpoint(Box<Checkpoint<D>>),
     Tracers(wire::TracerSample),
     /// An already encoded message, copied from another recording (resume, recover).
@@ -123,6 +125,11 @@ impl<const D: usize> Recorder<D> {
         let mut w = mcap::WriteOptions::new()
             .compression(compression)
             .chunk_size(Some(opts.chunk_size))
+            // Compress on the recorder thread alone: extra zstd workers would take cores from
+            // the simulation.
+            .compression_threads(0)
+            // Level 1: positions are nearly incompressible, and higher levels only cost time.
+            .compression_level(1)
             .library(format!("softjam {}", header.softjam_version))
             .create(sink)
             .map_err(mcap_err)?;
@@ -205,6 +212,11 @@ impl<const D: usize> Recorder<D> {
     }
 
     pub fn frame(&self, f: Frame<D>) -> Result<(), RecordError> {
+        self.send_frame(Arc::new(f))
+    }
+
+    /// Waits while `frames_in_flight` frames are queued, so memory stays bounded.
+    fn send_frame(&self, f: Arc<Frame<D>>) -> Result<(), RecordError> {
         let (lock, cv) = &*self.frames;
         let mut n = lock.lock().map_err(|_| self.stopped())?;
         while *n >= self.max_frames {
@@ -269,8 +281,8 @@ impl<const D: usize> Observer<D> for Recorder<D> {
     fn diagnostics(&mut self, d: &Diagnostics) -> Result<(), ObserverError> {
         Ok(Recorder::diagnostics(self, d)?)
     }
-    fn frame(&mut self, f: &Frame<D>) -> Result<(), ObserverError> {
-        Ok(Recorder::frame(self, f.clone())?)
+    fn frame(&mut self, f: &Arc<Frame<D>>) -> Result<(), ObserverError> {
+        Ok(Recorder::send_frame(self, f.clone())?)
     }
     fn checkpoint(&mut self, c: &Checkpoint<D>) -> Result<(), ObserverError> {
         Ok(Recorder::checkpoint(self, c)?)
@@ -343,6 +355,7 @@ impl Thread {
                 Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
             };
             if let Some(job) = job {
+                let busy = Instant::now();
                 buf.clear();
                 let (topic, t, seq) = match &job {
                     Job::Diagnostics(d) => {
@@ -389,6 +402,7 @@ impl Thread {
                     publish_time: t,
                 };
                 w.write_to_known_channel(&hdr, &buf).map_err(mcap_err)?;
+                sum.busy_s += busy.elapsed().as_secs_f64();
                 sum.messages += 1;
                 sum.message_bytes += buf.len() as u64;
                 if let Job::Frame(_) = job {

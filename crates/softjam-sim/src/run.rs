@@ -145,7 +145,7 @@ pub fn run<const D: usize>(
             }
         }
         if frames.contains(t) {
-            let f = sys.frame(step, t);
+            let f = std::sync::Arc::new(sys.frame(step, t));
             for o in observers.iter_mut() {
                 o.frame(&f).map_err(SimError::Observer)?;
             }

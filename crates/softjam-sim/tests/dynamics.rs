@@ -20,8 +20,8 @@ impl Observer<2> for Keep {
         self.diags.push(*d);
         Ok(())
     }
-    fn frame(&mut self, f: &Frame<2>) -> Result<(), ObserverError> {
-        self.frames.push(f.clone());
+    fn frame(&mut self, f: &std::sync::Arc<Frame<2>>) -> Result<(), ObserverError> {
+        self.frames.push((**f).clone());
         Ok(())
     }
     fn tracers(&mut self, s: &softjam_core::TracerSample<2>) -> Result<(), ObserverError> {
