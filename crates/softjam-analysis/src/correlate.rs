@@ -1,0 +1,167 @@
+//! Spatial correlators by exact pair counting on a cell grid: C(r) of threshold fields, the
+//! speed correlation, and l*.
+
+use rayon::prelude::*;
+use softjam_core::{PeriodicBox, Vector};
+
+/// Ordered-pair counts (and Σ w_i w_j when weights are given) per bin [k·dr, (k+1)·dr) for
+/// r < r_max, by exact enumeration. Requires r_max < L/2.
+pub fn pair_histogram<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_max: f64, dr: f64, weights: Option<&[f64]>) -> (Vec<u64>, Vec<f64>) {
+    let bins = (r_max / dr).ceil() as usize;
+    let l = bx.side();
+    // Cells of width ≥ r_max / 4 reach 4 cells out; fewer cells per side than the stencil
+    // needs means a small set, counted directly.
+    let mut reach = 4usize;
+    let mut nc = (l / (r_max / reach as f64)).floor() as usize;
+    while reach > 1 && nc < 2 * reach + 1 {
+        reach -= 1;
+        nc = (l / (r_max / reach as f64)).floor() as usize;
+    }
+    let r2max = r_max * r_max;
+    let add = |c: &mut Vec<u64>, s: &mut Vec<f64>, i: usize, j: usize| {
+        let d = bx.delta(&pos[i], &pos[j]);
+        let r2 = softjam_core::dot(&d, &d);
+        if r2 < r2max {
+            let k = ((r2.sqrt() / dr) as usize).min(bins - 1);
+            c[k] += 2;
+            if let Some(w) = weights {
+                s[k] += 2.0 * w[i] * w[j];
+            }
+        }
+    };
+    let n = pos.len();
+    if nc < 3 || n < 64 {
+        let mut c = vec![0u64; bins];
+        let mut s = vec![0.0; bins];
+        for i in 0..n {
+            for j in i + 1..n {
+                add(&mut c, &mut s, i, j);
+            }
+        }
+        return (c, s);
+    }
+    let width = l / nc as f64;
+    let cell_of = |x: &Vector<D>| {
+        let mut id = 0;
+        for k in (0..D).rev() {
+            id = id * nc + ((x[k] / width) as usize).min(nc - 1);
+        }
+        id
+    };
+    let cells = nc.pow(D as u32);
+    let mut start = vec![0usize; cells + 1];
+    let keys: Vec<usize> = pos.iter().map(cell_of).collect();
+    for &k in &keys {
+        start[k + 1] += 1;
+    }
+    for c in 0..cells {
+        start[c + 1] += start[c];
+    }
+    let mut fill = start.clone();
+    let mut items = vec![0usize; n];
+    for (i, &k) in keys.iter().enumerate() {
+        items[fill[k]] = i;
+        fill[k] += 1;
+    }
+    // Half of the offset box (last non-zero component positive), so each cell pair once.
+    let side = 2 * reach + 1;
+    let offsets: Vec<[isize; D]> = (0..side.pow(D as u32))
+        .map(|s| {
+            let mut o = [0isize; D];
+            let mut r = s;
+            for x in o.iter_mut() {
+                *x = (r % side) as isize - reach as isize;
+                r /= side;
+            }
+            o
+        })
+        .filter(|o| o.iter().rev().find(|&&x| x != 0).is_some_and(|&x| x > 0))
+        .collect();
+    const CELLS_PER_TASK: usize = 64;
+    let parts: Vec<(Vec<u64>, Vec<f64>)> = (0..cells.div_ceil(CELLS_PER_TASK))
+        .into_par_iter()
+        .map(|task| {
+            let mut c = vec![0u64; bins];
+            let mut s = vec![0.0; bins];
+            for cell in task * CELLS_PER_TASK..((task + 1) * CELLS_PER_TASK).min(cells) {
+                let mine = &items[start[cell]..start[cell + 1]];
+                for (a, &i) in mine.iter().enumerate() {
+                    for &j in &mine[a + 1..] {
+                        add(&mut c, &mut s, i, j);
+                    }
+                }
+                let mut coords = [0usize; D];
+                let mut r = cell;
+                for x in coords.iter_mut() {
+                    *x = r % nc;
+                    r /= nc;
+                }
+                for o in &offsets {
+                    let mut id = 0;
+                    for k in (0..D).rev() {
+                        let x = (coords[k] as isize + o[k]).rem_euclid(nc as isize) as usize;
+                        id = id * nc + x;
+                    }
+                    for &i in mine {
+                        for &j in &items[start[id]..start[id + 1]] {
+                            add(&mut c, &mut s, i, j);
+                        }
+                    }
+                }
+            }
+            (c, s)
+        })
+        .collect();
+    // Integer counts add exactly; float sums are added in task order, so the result does not
+    // depend on the number of threads.
+    let mut c = vec![0u64; bins];
+    let mut s = vec![0.0; bins];
+    for (pc, ps) in parts {
+        for k in 0..bins {
+            c[k] += pc[k];
+            s[k] += ps[k];
+        }
+    }
+    (c, s)
+}
+
+/// C_k = (G_k − p²)/(p − p²) with G_k = (hot–hot pairs)/(all pairs) in bin k and p the mean
+/// of χ; NaN for empty bins. `all` is the ordered-pair histogram of every particle.
+pub fn threshold_correlation<const D: usize>(pos: &[Vector<D>], chi: &[u8], bx: &PeriodicBox<D>, r_max: f64, dr: f64, all: &[u64]) -> Vec<f64> {
+    let hot: Vec<Vector<D>> = pos.iter().zip(chi).filter(|(_, &c)| c == 1).map(|(x, _)| *x).collect();
+    let p = hot.len() as f64 / pos.len() as f64;
+    let (hh, _) = pair_histogram(&hot, bx, r_max, dr, None);
+    all.iter()
+        .zip(&hh)
+        .map(|(&a, &h)| if a == 0 || p <= 0.0 || p >= 1.0 { f64::NAN } else { (h as f64 / a as f64 - p * p) / (p - p * p) })
+        .collect()
+}
+
+/// Normalised correlation of fluctuations of q: Σ δq_i δq_j / (pairs · ⟨δq²⟩) per bin.
+pub fn value_correlation<const D: usize>(pos: &[Vector<D>], q: &[f64], bx: &PeriodicBox<D>, r_max: f64, dr: f64) -> Vec<f64> {
+    let mean = q.iter().sum::<f64>() / q.len() as f64;
+    let dq: Vec<f64> = q.iter().map(|v| v - mean).collect();
+    let var = dq.iter().map(|v| v * v).sum::<f64>() / q.len() as f64;
+    let (c, s) = pair_histogram(pos, bx, r_max, dr, Some(&dq));
+    c.iter().zip(&s).map(|(&n, &w)| if n == 0 || var == 0.0 { f64::NAN } else { w / n as f64 / var }).collect()
+}
+
+/// l*: the first non-empty bin (increasing r) with C below `threshold`, linearly interpolated
+/// from the previous non-empty bin (bin centres); NaN if there is none.
+pub fn correlation_length(c: &[f64], dr: f64, threshold: f64) -> f64 {
+    let mut prev: Option<(f64, f64)> = None;
+    for (k, &ck) in c.iter().enumerate() {
+        if ck.is_nan() {
+            continue;
+        }
+        let r = (k as f64 + 0.5) * dr;
+        if ck < threshold {
+            return match prev {
+                Some((r0, c0)) => r0 + (c0 - threshold) / (c0 - ck) * (r - r0),
+                None => r,
+            };
+        }
+        prev = Some((r, ck));
+    }
+    f64::NAN
+}
