@@ -1,6 +1,8 @@
 //! Shared pieces of the softjam binaries: argument overrides, progress, benchmarks.
 
 pub mod alloc;
+pub mod analyze;
+pub mod analyze_bench;
 pub mod bench;
 pub mod progress;
 pub mod recording;
