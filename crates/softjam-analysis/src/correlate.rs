@@ -6,7 +6,13 @@ use softjam_core::{PeriodicBox, Vector};
 
 /// Ordered-pair counts (and Σ w_i w_j when weights are given) per bin [k·dr, (k+1)·dr) for
 /// r < r_max, by exact enumeration. Requires r_max < L/2.
-pub fn pair_histogram<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_max: f64, dr: f64, weights: Option<&[f64]>) -> (Vec<u64>, Vec<f64>) {
+pub fn pair_histogram<const D: usize>(
+    pos: &[Vector<D>],
+    bx: &PeriodicBox<D>,
+    r_max: f64,
+    dr: f64,
+    weights: Option<&[f64]>,
+) -> (Vec<u64>, Vec<f64>) {
     let bins = (r_max / dr).ceil() as usize;
     let l = bx.side();
     // Cells of width ≥ r_max / 4 reach 4 cells out; fewer cells per side than the stencil
@@ -57,13 +63,19 @@ pub fn pair_histogram<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_
     for c in 0..cells {
         start[c + 1] += start[c];
     }
+    // Positions (and weights) copied in cell order, so each cell is one contiguous run.
     let mut fill = start.clone();
-    let mut items = vec![0usize; n];
+    let mut xs = vec![[0.0; D]; n];
+    let mut ws = vec![0.0; if weights.is_some() { n } else { 0 }];
     for (i, &k) in keys.iter().enumerate() {
-        items[fill[k]] = i;
+        xs[fill[k]] = pos[i];
+        if let Some(w) = weights {
+            ws[fill[k]] = w[i];
+        }
         fill[k] += 1;
     }
-    // Half of the offset box (last non-zero component positive), so each cell pair once.
+    // Half of the offset box (last non-zero component positive), so each cell pair once;
+    // offsets whose cells cannot hold a pair closer than r_max are dropped.
     let side = 2 * reach + 1;
     let offsets: Vec<[isize; D]> = (0..side.pow(D as u32))
         .map(|s| {
@@ -76,37 +88,99 @@ pub fn pair_histogram<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_
             o
         })
         .filter(|o| o.iter().rev().find(|&&x| x != 0).is_some_and(|&x| x > 0))
+        .filter(|o| {
+            let gap2: f64 = o
+                .iter()
+                .map(|&x| (((x.unsigned_abs() as f64) - 1.0).max(0.0) * width).powi(2))
+                .sum();
+            gap2 < r2max
+        })
         .collect();
+    // floor(r / dr) = floor(sqrt(floor(r² / dr²))): a table instead of a square root.
+    let inv_dr2 = 1.0 / (dr * dr);
+    let table_len = (r2max * inv_dr2).ceil() as usize + 2;
+    let bin_of: Vec<u32> = (0..table_len)
+        .map(|m| (((m as f64).sqrt() + 1e-12).floor() as usize).min(bins - 1) as u32)
+        .collect();
+    let bin_of = &bin_of;
+    let count = |c: &mut [u64],
+                 s: &mut [f64],
+                 a: &[Vector<D>],
+                 wa: &[f64],
+                 b: &[Vector<D>],
+                 wb: &[f64],
+                 shift: &Vector<D>,
+                 same: bool| {
+        for (ia, xa) in a.iter().enumerate() {
+            let rest = if same { &b[ia + 1..] } else { b };
+            let off = if same { ia + 1 } else { 0 };
+            for (jb, xb) in rest.iter().enumerate() {
+                let mut r2 = 0.0;
+                for k in 0..D {
+                    let d = xa[k] - xb[k] - shift[k];
+                    r2 += d * d;
+                }
+                if r2 < r2max {
+                    let k = bin_of[(r2 * inv_dr2) as usize] as usize;
+                    c[k] += 2;
+                    if !wa.is_empty() {
+                        s[k] += 2.0 * wa[ia] * wb[off + jb];
+                    }
+                }
+            }
+        }
+    };
     const CELLS_PER_TASK: usize = 64;
+    let (xs, ws, start) = (&xs, &ws, &start);
     let parts: Vec<(Vec<u64>, Vec<f64>)> = (0..cells.div_ceil(CELLS_PER_TASK))
         .into_par_iter()
         .map(|task| {
             let mut c = vec![0u64; bins];
             let mut s = vec![0.0; bins];
+            let wslice = |r: std::ops::Range<usize>| if ws.is_empty() { &ws[0..0] } else { &ws[r] };
             for cell in task * CELLS_PER_TASK..((task + 1) * CELLS_PER_TASK).min(cells) {
-                let mine = &items[start[cell]..start[cell + 1]];
-                for (a, &i) in mine.iter().enumerate() {
-                    for &j in &mine[a + 1..] {
-                        add(&mut c, &mut s, i, j);
-                    }
+                let home = start[cell]..start[cell + 1];
+                if home.is_empty() {
+                    continue;
                 }
+                count(
+                    &mut c,
+                    &mut s,
+                    &xs[home.clone()],
+                    wslice(home.clone()),
+                    &xs[home.clone()],
+                    wslice(home.clone()),
+                    &[0.0; D],
+                    true,
+                );
                 let mut coords = [0usize; D];
                 let mut r = cell;
                 for x in coords.iter_mut() {
                     *x = r % nc;
                     r /= nc;
                 }
-                for o in &offsets {
+                for o in offsets.iter() {
+                    // The periodic shift of the whole neighbour cell replaces a per-pair
+                    // minimum image.
                     let mut id = 0;
+                    let mut shift = [0.0; D];
                     for k in (0..D).rev() {
-                        let x = (coords[k] as isize + o[k]).rem_euclid(nc as isize) as usize;
-                        id = id * nc + x;
+                        let x = coords[k] as isize + o[k];
+                        let w = x.rem_euclid(nc as isize);
+                        shift[k] = ((x - w) / nc as isize) as f64 * l;
+                        id = id * nc + w as usize;
                     }
-                    for &i in mine {
-                        for &j in &items[start[id]..start[id + 1]] {
-                            add(&mut c, &mut s, i, j);
-                        }
-                    }
+                    let other = start[id]..start[id + 1];
+                    count(
+                        &mut c,
+                        &mut s,
+                        &xs[home.clone()],
+                        wslice(home.clone()),
+                        &xs[other.clone()],
+                        wslice(other),
+                        &shift,
+                        false,
+                    );
                 }
             }
             (c, s)
@@ -127,23 +201,56 @@ pub fn pair_histogram<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_
 
 /// C_k = (G_k − p²)/(p − p²) with G_k = (hot–hot pairs)/(all pairs) in bin k and p the mean
 /// of χ; NaN for empty bins. `all` is the ordered-pair histogram of every particle.
-pub fn threshold_correlation<const D: usize>(pos: &[Vector<D>], chi: &[u8], bx: &PeriodicBox<D>, r_max: f64, dr: f64, all: &[u64]) -> Vec<f64> {
-    let hot: Vec<Vector<D>> = pos.iter().zip(chi).filter(|(_, &c)| c == 1).map(|(x, _)| *x).collect();
+pub fn threshold_correlation<const D: usize>(
+    pos: &[Vector<D>],
+    chi: &[u8],
+    bx: &PeriodicBox<D>,
+    r_max: f64,
+    dr: f64,
+    all: &[u64],
+) -> Vec<f64> {
+    let hot: Vec<Vector<D>> = pos
+        .iter()
+        .zip(chi)
+        .filter(|(_, &c)| c == 1)
+        .map(|(x, _)| *x)
+        .collect();
     let p = hot.len() as f64 / pos.len() as f64;
     let (hh, _) = pair_histogram(&hot, bx, r_max, dr, None);
     all.iter()
         .zip(&hh)
-        .map(|(&a, &h)| if a == 0 || p <= 0.0 || p >= 1.0 { f64::NAN } else { (h as f64 / a as f64 - p * p) / (p - p * p) })
+        .map(|(&a, &h)| {
+            if a == 0 || p <= 0.0 || p >= 1.0 {
+                f64::NAN
+            } else {
+                (h as f64 / a as f64 - p * p) / (p - p * p)
+            }
+        })
         .collect()
 }
 
 /// Normalised correlation of fluctuations of q: Σ δq_i δq_j / (pairs · ⟨δq²⟩) per bin.
-pub fn value_correlation<const D: usize>(pos: &[Vector<D>], q: &[f64], bx: &PeriodicBox<D>, r_max: f64, dr: f64) -> Vec<f64> {
+pub fn value_correlation<const D: usize>(
+    pos: &[Vector<D>],
+    q: &[f64],
+    bx: &PeriodicBox<D>,
+    r_max: f64,
+    dr: f64,
+) -> Vec<f64> {
     let mean = q.iter().sum::<f64>() / q.len() as f64;
     let dq: Vec<f64> = q.iter().map(|v| v - mean).collect();
     let var = dq.iter().map(|v| v * v).sum::<f64>() / q.len() as f64;
     let (c, s) = pair_histogram(pos, bx, r_max, dr, Some(&dq));
-    c.iter().zip(&s).map(|(&n, &w)| if n == 0 || var == 0.0 { f64::NAN } else { w / n as f64 / var }).collect()
+    c.iter()
+        .zip(&s)
+        .map(|(&n, &w)| {
+            if n == 0 || var == 0.0 {
+                f64::NAN
+            } else {
+                w / n as f64 / var
+            }
+        })
+        .collect()
 }
 
 /// l*: the first non-empty bin (increasing r) with C below `threshold`, linearly interpolated

@@ -13,19 +13,34 @@ pub mod threshold;
 #[derive(Debug, thiserror::Error)]
 pub enum AnalysisError {
     #[error("invalid `{field}` = {value}: {allowed}")]
-    Invalid { field: &'static str, value: String, allowed: String },
+    Invalid {
+        field: &'static str,
+        value: String,
+        allowed: String,
+    },
     #[error("{0}")]
     Replay(#[from] softjam_record::ReplayError),
     #[error("{0}")]
     Polars(#[from] polars::error::PolarsError),
     #[error("cannot write {path}: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{0}")]
     Neighbour(#[from] softjam_core::NeighbourError),
     #[error("{0}")]
     Other(String),
 }
 
-pub fn invalid(field: &'static str, value: impl std::fmt::Display, allowed: impl Into<String>) -> AnalysisError {
-    AnalysisError::Invalid { field, value: value.to_string(), allowed: allowed.into() }
+pub fn invalid(
+    field: &'static str,
+    value: impl std::fmt::Display,
+    allowed: impl Into<String>,
+) -> AnalysisError {
+    AnalysisError::Invalid {
+        field,
+        value: value.to_string(),
+        allowed: allowed.into(),
+    }
 }

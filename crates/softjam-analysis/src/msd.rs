@@ -33,14 +33,23 @@ impl<const D: usize> AgingMsd<D> {
         waiting.sort_by(f64::total_cmp);
         waiting.dedup();
         let refs = vec![None; waiting.len()];
-        Self { waiting, refs, rows: Vec::new() }
+        Self {
+            waiting,
+            refs,
+            rows: Vec::new(),
+        }
     }
 
     pub fn accumulate(&mut self, f: &Frame<D>) {
         let unwrapped: Vec<Vector<D>> = (0..f.len()).map(|i| f.unwrapped(i)).collect();
         for (k, &tw) in self.waiting.iter().enumerate() {
             if f.t == tw {
-                let v2 = f.velocities.iter().map(|v| softjam_core::dot(v, v)).sum::<f64>() / f.len() as f64;
+                let v2 = f
+                    .velocities
+                    .iter()
+                    .map(|v| softjam_core::dot(v, v))
+                    .sum::<f64>()
+                    / f.len() as f64;
                 self.refs[k] = Some((unwrapped.clone(), v2));
             } else if let Some((r0, v2)) = &self.refs[k] {
                 if f.t > tw {
@@ -57,7 +66,12 @@ impl<const D: usize> AgingMsd<D> {
                         .sum::<f64>()
                         / f.len() as f64;
                     let dt = f.t - tw;
-                    self.rows.push(MsdRow { t_w: tw, dt, msd, collapse: dt * v2.sqrt() });
+                    self.rows.push(MsdRow {
+                        t_w: tw,
+                        dt,
+                        msd,
+                        collapse: dt * v2.sqrt(),
+                    });
                 }
             }
         }
@@ -65,7 +79,12 @@ impl<const D: usize> AgingMsd<D> {
 
     /// Waiting times that matched no frame.
     pub fn missing(&self) -> Vec<f64> {
-        self.waiting.iter().zip(&self.refs).filter(|(_, r)| r.is_none()).map(|(t, _)| *t).collect()
+        self.waiting
+            .iter()
+            .zip(&self.refs)
+            .filter(|(_, r)| r.is_none())
+            .map(|(t, _)| *t)
+            .collect()
     }
 
     pub fn finish(self) -> (Vec<MsdRow>, Vec<NuRow>) {
@@ -74,7 +93,11 @@ impl<const D: usize> AgingMsd<D> {
         let nu = rows
             .windows(2)
             .filter(|w| w[0].t_w == w[1].t_w && w[0].msd > 0.0 && w[1].msd > 0.0)
-            .map(|w| NuRow { t_w: w[0].t_w, dt: (w[0].dt * w[1].dt).sqrt(), nu: (w[1].msd / w[0].msd).ln() / (w[1].dt / w[0].dt).ln() })
+            .map(|w| NuRow {
+                t_w: w[0].t_w,
+                dt: (w[0].dt * w[1].dt).sqrt(),
+                nu: (w[1].msd / w[0].msd).ln() / (w[1].dt / w[0].dt).ln(),
+            })
             .collect();
         (rows, nu)
     }

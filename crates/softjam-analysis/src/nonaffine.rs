@@ -5,7 +5,11 @@ use rayon::prelude::*;
 use softjam_core::{PeriodicBox, Vector, VerletList};
 
 /// Neighbours within `cutoff` (strict), as a full list.
-pub fn neighbours_within<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, cutoff: f64) -> Result<VerletList<D>, softjam_core::NeighbourError> {
+pub fn neighbours_within<const D: usize>(
+    pos: &[Vector<D>],
+    bx: &PeriodicBox<D>,
+    cutoff: f64,
+) -> Result<VerletList<D>, softjam_core::NeighbourError> {
     let mut l = VerletList::new(0.0);
     l.build_with(pos, bx, cutoff, |_, _| cutoff * cutoff)?;
     Ok(l)
@@ -14,7 +18,12 @@ pub fn neighbours_within<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>,
 /// D²_i = Σ_j |dv_ij − K_i dr_ij|² with K_i = Y_i X_i⁻¹, X_i = Σ dr drᵀ, Y_i = Σ dv drᵀ, over
 /// neighbours with |dr_ij| < cutoff (3 in MODEL.md); a sum, not a mean. NaN with fewer than d
 /// neighbours or a singular X_i.
-pub fn d2<const D: usize>(pos: &[Vector<D>], vel: &[Vector<D>], bx: &PeriodicBox<D>, list: &VerletList<D>) -> Vec<f64> {
+pub fn d2<const D: usize>(
+    pos: &[Vector<D>],
+    vel: &[Vector<D>],
+    bx: &PeriodicBox<D>,
+    list: &VerletList<D>,
+) -> Vec<f64> {
     (0..pos.len())
         .into_par_iter()
         .map(|i| {
@@ -34,7 +43,9 @@ pub fn d2<const D: usize>(pos: &[Vector<D>], vel: &[Vector<D>], bx: &PeriodicBox
             if count < D {
                 return f64::NAN;
             }
-            let Some(xi) = invert(&x) else { return f64::NAN };
+            let Some(xi) = invert(&x) else {
+                return f64::NAN;
+            };
             let mut k = [[0.0; D]; D];
             for a in 0..D {
                 for b in 0..D {
@@ -60,7 +71,13 @@ pub fn d2<const D: usize>(pos: &[Vector<D>], vel: &[Vector<D>], bx: &PeriodicBox
 }
 
 #[inline]
-fn pair<const D: usize>(pos: &[Vector<D>], vel: &[Vector<D>], bx: &PeriodicBox<D>, i: usize, j: usize) -> (Vector<D>, Vector<D>) {
+fn pair<const D: usize>(
+    pos: &[Vector<D>],
+    vel: &[Vector<D>],
+    bx: &PeriodicBox<D>,
+    i: usize,
+    j: usize,
+) -> (Vector<D>, Vector<D>) {
     let dr = bx.delta(&pos[i], &pos[j]);
     let mut dv = [0.0; D];
     for a in 0..D {
@@ -107,7 +124,12 @@ pub fn invert<const D: usize>(m: &[[f64; D]; D]) -> Option<[[f64; D]; D]> {
 }
 
 /// (V_i, dV_i/dt) of every particle: contact list with a small skin, then the core kernels.
-pub fn energies_and_rates<const D: usize>(pos: &[Vector<D>], vel: &[Vector<D>], radii: &[f64], bx: &PeriodicBox<D>) -> Result<(Vec<f64>, Vec<f64>), softjam_core::NeighbourError> {
+pub fn energies_and_rates<const D: usize>(
+    pos: &[Vector<D>],
+    vel: &[Vector<D>],
+    radii: &[f64],
+    bx: &PeriodicBox<D>,
+) -> Result<(Vec<f64>, Vec<f64>), softjam_core::NeighbourError> {
     let mut l = VerletList::new(0.05);
     l.build(pos, radii, bx)?;
     let v = softjam_core::fields::particle_energies(&softjam_core::Harmonic, pos, radii, &l, bx);
@@ -123,8 +145,21 @@ mod tests {
     fn inverse_of_a_known_matrix() {
         let m = [[4.0, 1.0], [1.0, 3.0]];
         let i = invert(&m).expect("regular");
-        let id = [[m[0][0] * i[0][0] + m[0][1] * i[1][0], m[0][0] * i[0][1] + m[0][1] * i[1][1]], [m[1][0] * i[0][0] + m[1][1] * i[1][0], m[1][0] * i[0][1] + m[1][1] * i[1][1]]];
-        assert!((id[0][0] - 1.0).abs() < 1e-15 && id[0][1].abs() < 1e-15 && (id[1][1] - 1.0).abs() < 1e-15);
+        let id = [
+            [
+                m[0][0] * i[0][0] + m[0][1] * i[1][0],
+                m[0][0] * i[0][1] + m[0][1] * i[1][1],
+            ],
+            [
+                m[1][0] * i[0][0] + m[1][1] * i[1][0],
+                m[1][0] * i[0][1] + m[1][1] * i[1][1],
+            ],
+        ];
+        assert!(
+            (id[0][0] - 1.0).abs() < 1e-15
+                && id[0][1].abs() < 1e-15
+                && (id[1][1] - 1.0).abs() < 1e-15
+        );
         assert!(invert(&[[1.0, 2.0], [2.0, 4.0]]).is_none());
     }
 }

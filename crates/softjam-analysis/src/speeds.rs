@@ -26,10 +26,26 @@ pub fn log_speed_pdf<const D: usize>(vel: &[[f64; D]], width: f64) -> LogSpeedPd
     }
     let total: u64 = h.values().sum();
     let (bins, counts): (Vec<i64>, Vec<u64>) = h.into_iter().unzip();
-    let pdf = counts.iter().map(|&c| c as f64 / (total.max(1) as f64 * width)).collect();
-    let best = counts.iter().enumerate().max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0))).map_or(0, |(k, _)| k);
-    let mode = bins.get(best).map_or(f64::NAN, |&k| (k as f64 + 0.5) * width);
-    LogSpeedPdf { bins, width, pdf, counts, zero, mode }
+    let pdf = counts
+        .iter()
+        .map(|&c| c as f64 / (total.max(1) as f64 * width))
+        .collect();
+    let best = counts
+        .iter()
+        .enumerate()
+        .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(&a.0)))
+        .map_or(0, |(k, _)| k);
+    let mode = bins
+        .get(best)
+        .map_or(f64::NAN, |&k| (k as f64 + 0.5) * width);
+    LogSpeedPdf {
+        bins,
+        width,
+        pdf,
+        counts,
+        zero,
+        mode,
+    }
 }
 
 #[cfg(test)]
@@ -38,7 +54,13 @@ mod tests {
 
     #[test]
     fn bins_are_aligned_and_zeros_counted() {
-        let v = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.05], [10.0, 0.0], [0.001, 0.0]];
+        let v = [
+            [0.0, 0.0],
+            [1.0, 0.0],
+            [0.0, 1.05],
+            [10.0, 0.0],
+            [0.001, 0.0],
+        ];
         let p = log_speed_pdf(&v, 0.5);
         assert_eq!(p.zero, 1);
         assert_eq!(p.bins, vec![-6, 0, 2]);

@@ -19,8 +19,16 @@ pub fn frame(columns: Vec<Column>) -> Result<DataFrame, AnalysisError> {
 
 /// Writes `df` as Parquet (`format = "parquet"`) or CSV, with `meta` as key-value metadata
 /// (Parquet) or as a sidecar `.meta.txt` (CSV, which has no metadata).
-pub fn write(df: &mut DataFrame, path: &Path, format: &str, meta: &[(String, String)]) -> Result<(), AnalysisError> {
-    let io = |source| AnalysisError::Io { path: path.display().to_string(), source };
+pub fn write(
+    df: &mut DataFrame,
+    path: &Path,
+    format: &str,
+    meta: &[(String, String)],
+) -> Result<(), AnalysisError> {
+    let io = |source| AnalysisError::Io {
+        path: path.display().to_string(),
+        source,
+    };
     let file = std::fs::File::create(path).map_err(io)?;
     match format {
         "parquet" => {

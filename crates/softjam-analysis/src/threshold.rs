@@ -45,7 +45,10 @@ mod tests {
         let c = threshold(&q, 0.3);
         assert_eq!(c, vec![0, 1, 1, 0, 1, 0, 0, 0, 0, 0]);
         let all_nan = [f64::NAN; 20];
-        assert_eq!(threshold(&all_nan, 0.1), [vec![1u8, 1], vec![0; 18]].concat());
+        assert_eq!(
+            threshold(&all_nan, 0.1),
+            [vec![1u8, 1], vec![0; 18]].concat()
+        );
         let mixed = [f64::NAN, 0.0, f64::NAN, -1.0];
         assert_eq!(threshold(&mixed, 0.5), vec![0, 1, 0, 1]);
     }

@@ -8,14 +8,23 @@ use softjam_core::rng::{normal_pair, uniform, Purpose};
 use softjam_core::{box_length, species_radii, Frame, PeriodicBox, Vector};
 
 fn points(n: usize, l: f64, seed: u64) -> Vec<Vector<2>> {
-    (0..n).map(|i| [uniform(seed, Purpose::InitialPosition, 0, 2 * i as u64) * l, uniform(seed, Purpose::InitialPosition, 0, 2 * i as u64 + 1) * l]).collect()
+    (0..n)
+        .map(|i| {
+            [
+                uniform(seed, Purpose::InitialPosition, 0, 2 * i as u64) * l,
+                uniform(seed, Purpose::InitialPosition, 0, 2 * i as u64 + 1) * l,
+            ]
+        })
+        .collect()
 }
 
 fn random_vel(n: usize, seed: u64) -> Vec<Vector<2>> {
-    (0..n).map(|i| {
-        let (a, b) = normal_pair(seed, Purpose::ThermalNoise, 0, i as u64);
-        [a, b]
-    }).collect()
+    (0..n)
+        .map(|i| {
+            let (a, b) = normal_pair(seed, Purpose::ThermalNoise, 0, i as u64);
+            [a, b]
+        })
+        .collect()
 }
 
 fn affine(x: &Vector<2>) -> Vector<2> {
@@ -36,15 +45,29 @@ fn affine_field_has_no_nonaffine_part_and_d2_scales_quadratically() {
     let list = neighbours_within(&pos, &bx, 3.0).expect("list");
     let aff: Vec<Vector<2>> = pos.iter().map(affine).collect();
     let d = d2(&pos, &aff, &bx, &list);
-    let inner: Vec<usize> = (0..n).filter(|&i| interior(&pos[i], l) && !d[i].is_nan()).collect();
+    let inner: Vec<usize> = (0..n)
+        .filter(|&i| interior(&pos[i], l) && !d[i].is_nan())
+        .collect();
     assert!(inner.len() > n / 2);
     for &i in &inner {
-        assert!(d[i] < 1e-20, "D² = {} for an affine field at particle {i}", d[i]);
+        assert!(
+            d[i] < 1e-20,
+            "D² = {} for an affine field at particle {i}",
+            d[i]
+        );
     }
     let v = random_vel(n, 2);
     let v3: Vec<Vector<2>> = v.iter().map(|a| [3.0 * a[0], 3.0 * a[1]]).collect();
-    let plus: Vec<Vector<2>> = v.iter().zip(&aff).map(|(a, b)| [a[0] + b[0], a[1] + b[1]]).collect();
-    let (d1, d9, dp) = (d2(&pos, &v, &bx, &list), d2(&pos, &v3, &bx, &list), d2(&pos, &plus, &bx, &list));
+    let plus: Vec<Vector<2>> = v
+        .iter()
+        .zip(&aff)
+        .map(|(a, b)| [a[0] + b[0], a[1] + b[1]])
+        .collect();
+    let (d1, d9, dp) = (
+        d2(&pos, &v, &bx, &list),
+        d2(&pos, &v3, &bx, &list),
+        d2(&pos, &plus, &bx, &list),
+    );
     let mut nan = 0;
     for i in 0..n {
         if d1[i].is_nan() {
@@ -52,9 +75,19 @@ fn affine_field_has_no_nonaffine_part_and_d2_scales_quadratically() {
             assert!(d9[i].is_nan());
             continue;
         }
-        assert!((d9[i] - 9.0 * d1[i]).abs() <= 1e-9 * d9[i] + 1e-12, "{i}: {} vs 9 × {}", d9[i], d1[i]);
+        assert!(
+            (d9[i] - 9.0 * d1[i]).abs() <= 1e-9 * d9[i] + 1e-12,
+            "{i}: {} vs 9 × {}",
+            d9[i],
+            d1[i]
+        );
         if interior(&pos[i], l) {
-            assert!((dp[i] - d1[i]).abs() <= 1e-8 * d1[i] + 1e-12, "{i}: {} vs {}", dp[i], d1[i]);
+            assert!(
+                (dp[i] - d1[i]).abs() <= 1e-8 * d1[i] + 1e-12,
+                "{i}: {} vs {}",
+                dp[i],
+                d1[i]
+            );
         }
     }
     // Particles with fewer than d neighbours within 3 get NaN.
@@ -72,7 +105,9 @@ fn random_threshold_field_is_uncorrelated() {
     let l = 500.0;
     let bx = PeriodicBox::<2>::new(l);
     let pos = points(n, l, 3);
-    let q: Vec<f64> = (0..n).map(|i| uniform(9, Purpose::TracerChoice, 0, i as u64)).collect();
+    let q: Vec<f64> = (0..n)
+        .map(|i| uniform(9, Purpose::TracerChoice, 0, i as u64))
+        .collect();
     let chi = threshold(&q, 0.1);
     let (all, _) = pair_histogram(&pos, &bx, 40.0, 2.0, None);
     let c = threshold_correlation(&pos, &chi, &bx, 40.0, 2.0, &all);
@@ -92,22 +127,36 @@ fn a_hot_disc_gives_the_overlap_area_formula() {
     let pos = points(n, l, 5);
     let r0 = 60.0;
     let centre = [200.0, 200.0];
-    let chi: Vec<u8> = pos.iter().map(|x| u8::from((x[0] - centre[0]).powi(2) + (x[1] - centre[1]).powi(2) < r0 * r0)).collect();
+    let chi: Vec<u8> = pos
+        .iter()
+        .map(|x| u8::from((x[0] - centre[0]).powi(2) + (x[1] - centre[1]).powi(2) < r0 * r0))
+        .collect();
     let p = chi.iter().map(|&c| c as f64).sum::<f64>() / n as f64;
     let (dr, rmax) = (5.0, 100.0);
     let (all, _) = pair_histogram(&pos, &bx, rmax, dr, None);
     let c = threshold_correlation(&pos, &chi, &bx, rmax, dr, &all);
-    let overlap = |r: f64| if r >= 2.0 * r0 { 0.0 } else { 2.0 * r0 * r0 * (r / (2.0 * r0)).acos() - 0.5 * r * (4.0 * r0 * r0 - r * r).sqrt() };
+    let overlap = |r: f64| {
+        if r >= 2.0 * r0 {
+            0.0
+        } else {
+            2.0 * r0 * r0 * (r / (2.0 * r0)).acos() - 0.5 * r * (4.0 * r0 * r0 - r * r).sqrt()
+        }
+    };
     let disc = std::f64::consts::PI * r0 * r0;
     for (k, ck) in c.iter().enumerate() {
         let r = (k as f64 + 0.5) * dr;
         // Given the realised hot count, the density inside the disc is p N / (π R²), so
         // G = p² (L² / πR²) Ā / πR², with Ā the overlap area averaged over the bin (weight r).
-        let sub: Vec<f64> = (0..50).map(|s| (k as f64 + (s as f64 + 0.5) / 50.0) * dr).collect();
+        let sub: Vec<f64> = (0..50)
+            .map(|s| (k as f64 + (s as f64 + 0.5) / 50.0) * dr)
+            .collect();
         let a_bar = sub.iter().map(|&x| overlap(x) * x).sum::<f64>() / sub.iter().sum::<f64>();
         let g = p * p * (l * l / disc) * a_bar / disc;
         let expect = (g - p * p) / (p - p * p);
-        assert!((ck - expect).abs() < 0.02, "r = {r}: C = {ck}, formula {expect}");
+        assert!(
+            (ck - expect).abs() < 0.02,
+            "r = {r}: C = {ck}, formula {expect}"
+        );
     }
     let ls = correlation_length(&c, dr, 0.05);
     assert!(ls > 60.0 && ls < 120.0, "l* = {ls}");
@@ -117,7 +166,15 @@ fn frame_at(t: f64, pos: Vec<Vector<2>>, l: f64) -> Frame<2> {
     let bx = PeriodicBox::<2>::new(l);
     let (wrapped, images): (Vec<_>, Vec<_>) = pos.iter().map(|x| bx.wrap(x)).unzip();
     let n = pos.len();
-    Frame { step: 0, t, box_side: l, radii: vec![1.0; n], positions: wrapped, images, velocities: vec![[1.0, 0.0]; n] }
+    Frame {
+        step: 0,
+        t,
+        box_side: l,
+        radii: vec![1.0; n],
+        positions: wrapped,
+        images,
+        velocities: vec![[1.0, 0.0]; n],
+    }
 }
 
 #[test]
@@ -128,7 +185,14 @@ fn ballistic_motion_has_nu_two_and_a_random_walk_nu_one() {
     let times = [1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0];
     let mut m = AgingMsd::<2>::new(vec![1.0, 5.0]);
     for &t in &times {
-        m.accumulate(&frame_at(t, x0.iter().zip(&v).map(|(x, u)| [x[0] + u[0] * t, x[1] + u[1] * t]).collect(), l));
+        m.accumulate(&frame_at(
+            t,
+            x0.iter()
+                .zip(&v)
+                .map(|(x, u)| [x[0] + u[0] * t, x[1] + u[1] * t])
+                .collect(),
+            l,
+        ));
     }
     assert!(m.missing().is_empty());
     let (_, nu) = m.finish();
@@ -168,7 +232,12 @@ fn energy_rates_equal_the_finite_difference_of_particle_energies() {
     let pos = points(n, l, 12);
     let v = random_vel(n, 13);
     let h = 1e-6;
-    let moved = |s: f64| -> Vec<Vector<2>> { pos.iter().zip(&v).map(|(x, u)| bx.wrap(&[x[0] + s * u[0], x[1] + s * u[1]]).0).collect() };
+    let moved = |s: f64| -> Vec<Vector<2>> {
+        pos.iter()
+            .zip(&v)
+            .map(|(x, u)| bx.wrap(&[x[0] + s * u[0], x[1] + s * u[1]]).0)
+            .collect()
+    };
     let (_, rate) = energies_and_rates(&pos, &v, &radii, &bx).expect("fields");
     let (ep, _) = energies_and_rates(&moved(h), &v, &radii, &bx).expect("fields");
     let (em, _) = energies_and_rates(&moved(-h), &v, &radii, &bx).expect("fields");
@@ -180,7 +249,11 @@ fn energy_rates_equal_the_finite_difference_of_particle_energies() {
 
 #[test]
 fn pair_histogram_is_brute_force() {
-    for (n, l, rmax) in [(3000usize, 100.0, 30.0), (500, 100.0, 45.0), (40, 20.0, 9.0)] {
+    for (n, l, rmax) in [
+        (3000usize, 100.0, 30.0),
+        (500, 100.0, 45.0),
+        (40, 20.0, 9.0),
+    ] {
         let bx = PeriodicBox::<2>::new(l);
         let pos = points(n, l, 21);
         let w: Vec<f64> = (0..n).map(|i| i as f64 * 0.01).collect();

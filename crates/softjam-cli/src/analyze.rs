@@ -3,7 +3,9 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use polars::prelude::DataFrame;
-use softjam_analysis::correlate::{correlation_length, pair_histogram, threshold_correlation, value_correlation};
+use softjam_analysis::correlate::{
+    correlation_length, pair_histogram, threshold_correlation, value_correlation,
+};
 use softjam_analysis::fit::power_law;
 use softjam_analysis::msd::AgingMsd;
 use softjam_analysis::nonaffine::{d2, energies_and_rates, neighbours_within};
@@ -54,24 +56,47 @@ impl Ctx {
                 bail!("{why}\nanalyse the readable part with --allow-truncated, or repair the file with `softjam-sim recover`");
             }
         }
-        let out = c.out.clone().unwrap_or_else(|| c.input.with_extension("analysis"));
-        std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+        let out = c
+            .out
+            .clone()
+            .unwrap_or_else(|| c.input.with_extension("analysis"));
+        std::fs::create_dir_all(&out)
+            .with_context(|| format!("cannot create {}", out.display()))?;
         let recorded: Vec<f64> = frame_times(&replay)?;
         let frame_times = select_times(&recorded, &c.times)?;
         let mut meta = vec![
-            ("softjam_version".to_string(), crate::recording::VERSION.to_string()),
+            (
+                "softjam_version".to_string(),
+                crate::recording::VERSION.to_string(),
+            ),
             ("analysis".to_string(), analysis.to_string()),
             ("input".to_string(), c.input.display().to_string()),
             ("input_blake3".to_string(), hash_file(&c.input)?),
             ("input_truncated".to_string(), truncated.to_string()),
             ("frame_times".to_string(), format!("{frame_times:?}")),
         ];
-        meta.extend(params.iter().map(|(k, v)| (format!("param.{k}"), v.clone())));
-        Ok(Self { replay, out, format: c.format.clone(), meta, frame_times, allow_truncated: c.allow_truncated, truncated })
+        meta.extend(
+            params
+                .iter()
+                .map(|(k, v)| (format!("param.{k}"), v.clone())),
+        );
+        Ok(Self {
+            replay,
+            out,
+            format: c.format.clone(),
+            meta,
+            frame_times,
+            allow_truncated: c.allow_truncated,
+            truncated,
+        })
     }
 
     pub fn save(&self, name: &str, mut df: DataFrame) -> Result<PathBuf> {
-        let ext = if self.format == "csv" { "csv" } else { "parquet" };
+        let ext = if self.format == "csv" {
+            "csv"
+        } else {
+            "parquet"
+        };
         let p = self.out.join(format!("{name}.{ext}"));
         write(&mut df, &p, &self.format, &self.meta)?;
         println!("{} ({} rows)", p.display(), df.height());
@@ -79,7 +104,10 @@ impl Ctx {
     }
 
     /// The selected frames in time order, one at a time.
-    pub fn for_frames<const D: usize>(&self, mut f: impl FnMut(&Frame<D>) -> Result<()>) -> Result<()> {
+    pub fn for_frames<const D: usize>(
+        &self,
+        mut f: impl FnMut(&Frame<D>) -> Result<()>,
+    ) -> Result<()> {
         let mut seen = 0;
         for fr in self.replay.frames::<D>()? {
             let fr = match fr {
@@ -93,7 +121,10 @@ impl Ctx {
             }
         }
         if seen == 0 {
-            bail!("{} has no frames at the selected times", self.replay.path().display());
+            bail!(
+                "{} has no frames at the selected times",
+                self.replay.path().display()
+            );
         }
         Ok(())
     }
@@ -119,7 +150,8 @@ fn frame_times(r: &Replay) -> Result<Vec<f64>> {
     for s in r.samples()? {
         match s {
             Ok(s) if s.topic == softjam_record::topics::FRAMES => {
-                let f = <softjam_schema::wire::Frame as prost::Message>::decode(s.data.as_slice()).context("frame")?;
+                let f = <softjam_schema::wire::Frame as prost::Message>::decode(s.data.as_slice())
+                    .context("frame")?;
                 t.push(f.t);
             }
             Ok(_) | Err(ReplayError::Truncated { .. }) => {}
@@ -143,7 +175,11 @@ fn select_times(recorded: &[f64], asked: &[f64]) -> Result<Vec<f64>> {
         if !(t >= lo * 0.999 - 1e-12 && t <= hi * 1.001 + 1e-12) {
             bail!("invalid `times` = {t}: frames span t = {lo} .. {hi}");
         }
-        let best = recorded.iter().copied().min_by(|a, b| (a - t).abs().total_cmp(&(b - t).abs())).unwrap_or(lo);
+        let best = recorded
+            .iter()
+            .copied()
+            .min_by(|a, b| (a - t).abs().total_cmp(&(b - t).abs()))
+            .unwrap_or(lo);
         if !out.contains(&best) {
             out.push(best);
         }
@@ -157,7 +193,10 @@ fn speeds_of<const D: usize>(v: &[Vector<D>]) -> Vec<f64> {
 }
 
 /// Per-particle fields of one frame: (speed, D², V_i, dV_i/dt).
-pub fn frame_fields<const D: usize>(f: &Frame<D>, radius: f64) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
+pub fn frame_fields<const D: usize>(
+    f: &Frame<D>,
+    radius: f64,
+) -> Result<(Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>)> {
     let bx = PeriodicBox::<D>::new(f.box_side);
     let list = neighbours_within(&f.positions, &bx, radius)?;
     let d = d2(&f.positions, &f.velocities, &bx, &list);
@@ -180,7 +219,14 @@ pub struct DecayArgs {
 }
 
 pub fn decay(a: &DecayArgs) -> Result<()> {
-    let ctx = Ctx::open(&a.common, "decay", &[("fit_min", a.fit_min.to_string()), ("fit_max", format!("{:?}", a.fit_max))])?;
+    let ctx = Ctx::open(
+        &a.common,
+        "decay",
+        &[
+            ("fit_min", a.fit_min.to_string()),
+            ("fit_max", format!("{:?}", a.fit_max)),
+        ],
+    )?;
     let (rows, why) = ctx.replay.diagnostics(ctx.allow_truncated)?;
     if rows.len() < 3 {
         bail!("too few diagnostics rows ({}) for a decay", rows.len());
@@ -202,21 +248,45 @@ pub fn decay(a: &DecayArgs) -> Result<()> {
     )?;
     let t_max = a.fit_max.unwrap_or(t[t.len() - 1]);
     if !(a.fit_min > 0.0 && t_max > a.fit_min) {
-        bail!("invalid fit window [{}, {t_max}]: need 0 < fit_min < fit_max", a.fit_min);
+        bail!(
+            "invalid fit window [{}, {t_max}]: need 0 < fit_min < fit_max",
+            a.fit_min
+        );
     }
     let mut names = Vec::new();
     let mut cols: [Vec<f64>; 6] = Default::default();
     for (name, y) in [("v_rms", &v_rms), ("minus_dV_dt", &minus)] {
         if let Some(f) = power_law(&t, y, a.fit_min, t_max, 20) {
             names.push(name.to_string());
-            for (c, v) in cols.iter_mut().zip([f.alpha, f.stderr, f.spread, f.t_min, f.t_max, f.points as f64]) {
+            for (c, v) in cols.iter_mut().zip([
+                f.alpha,
+                f.stderr,
+                f.spread,
+                f.t_min,
+                f.t_max,
+                f.points as f64,
+            ]) {
                 c.push(v);
             }
-            println!("{name} ~ t^-{:.4} over [{}, {}] (stderr {:.4}, half-window spread {:.4})", f.alpha, f.t_min, f.t_max, f.stderr, f.spread);
+            println!(
+                "{name} ~ t^-{:.4} over [{}, {}] (stderr {:.4}, half-window spread {:.4})",
+                f.alpha, f.t_min, f.t_max, f.stderr, f.spread
+            );
         }
     }
     let [alpha, se, spread, lo, hi, pts] = cols;
-    ctx.save("decay_fits", frame(vec![col("quantity", names), col("alpha", alpha), col("stderr", se), col("spread", spread), col("t_min", lo), col("t_max", hi), col("points", pts)])?)?;
+    ctx.save(
+        "decay_fits",
+        frame(vec![
+            col("quantity", names),
+            col("alpha", alpha),
+            col("stderr", se),
+            col("spread", spread),
+            col("t_min", lo),
+            col("t_max", hi),
+            col("points", pts),
+        ])?,
+    )?;
     if let Some(w) = why {
         eprintln!("note: {w}");
     }
@@ -255,7 +325,17 @@ pub fn speeds(a: &SpeedsArgs) -> Result<()> {
         2 => ctx.for_frames::<2>(|f| Ok(each(log_speed_pdf(&f.velocities, a.width), f.t)))?,
         _ => ctx.for_frames::<3>(|f| Ok(each(log_speed_pdf(&f.velocities, a.width), f.t)))?,
     }
-    ctx.save("speeds", frame(vec![col("t", c.0), col("log10_v", c.1), col("log10_v_minus_mode", c.2), col("pdf", c.3), col("count", c.4), col("zero_speeds", c.5)])?)?;
+    ctx.save(
+        "speeds",
+        frame(vec![
+            col("t", c.0),
+            col("log10_v", c.1),
+            col("log10_v_minus_mode", c.2),
+            col("pdf", c.3),
+            col("count", c.4),
+            col("zero_speeds", c.5),
+        ])?,
+    )?;
     Ok(())
 }
 
@@ -282,7 +362,14 @@ fn check_fraction(f: f64) -> Result<()> {
 
 pub fn fields(a: &FieldsArgs) -> Result<()> {
     check_fraction(a.fraction)?;
-    let ctx = Ctx::open(&a.common, "fields", &[("fraction", a.fraction.to_string()), ("radius", a.radius.to_string())])?;
+    let ctx = Ctx::open(
+        &a.common,
+        "fields",
+        &[
+            ("fraction", a.fraction.to_string()),
+            ("radius", a.radius.to_string()),
+        ],
+    )?;
     match ctx.replay.dim() {
         2 => fields_dim::<2>(&ctx, a),
         _ => fields_dim::<3>(&ctx, a),
@@ -320,7 +407,15 @@ fn fields_dim<const D: usize>(ctx: &Ctx, a: &FieldsArgs) -> Result<()> {
     let [s, d, v, r] = cols;
     let as_i32 = |v: Vec<u8>| v.into_iter().map(i32::from).collect::<Vec<i32>>();
     let [cv, cd, cr] = chis.map(as_i32);
-    columns.extend([col("speed", s), col("D2", d), col("V_i", v), col("dV_i_dt", r), col("chi_v", cv), col("chi_D2", cd), col("chi_abs_dV_dt", cr)]);
+    columns.extend([
+        col("speed", s),
+        col("D2", d),
+        col("V_i", v),
+        col("dV_i_dt", r),
+        col("chi_v", cv),
+        col("chi_D2", cd),
+        col("chi_abs_dV_dt", cr),
+    ]);
     ctx.save("fields", frame(columns)?)?;
     Ok(())
 }
@@ -354,12 +449,30 @@ pub struct CorrelateArgs {
 pub fn correlate(a: &CorrelateArgs) -> Result<()> {
     check_fraction(a.fraction)?;
     if !(a.dr > 0.0 && a.r_max > a.dr) {
-        bail!("invalid `dr` = {}, `r_max` = {}: need 0 < dr < r_max", a.dr, a.r_max);
+        bail!(
+            "invalid `dr` = {}, `r_max` = {}: need 0 < dr < r_max",
+            a.dr,
+            a.r_max
+        );
     }
-    let ctx = Ctx::open(&a.common, "correlate", &[("r_max", a.r_max.to_string()), ("dr", a.dr.to_string()), ("fraction", a.fraction.to_string()), ("threshold", a.threshold.to_string()), ("radius", a.radius.to_string())])?;
+    let ctx = Ctx::open(
+        &a.common,
+        "correlate",
+        &[
+            ("r_max", a.r_max.to_string()),
+            ("dr", a.dr.to_string()),
+            ("fraction", a.fraction.to_string()),
+            ("threshold", a.threshold.to_string()),
+            ("radius", a.radius.to_string()),
+        ],
+    )?;
     let l = ctx.replay.header().box_side;
     if a.r_max >= 0.5 * l {
-        bail!("invalid `r_max` = {}: must be below L/2 = {}", a.r_max, 0.5 * l);
+        bail!(
+            "invalid `r_max` = {}: must be below L/2 = {}",
+            a.r_max,
+            0.5 * l
+        );
     }
     match ctx.replay.dim() {
         2 => correlate_dim::<2>(&ctx, a),
@@ -376,7 +489,19 @@ fn correlate_dim<const D: usize>(ctx: &Ctx, a: &CorrelateArgs) -> Result<()> {
         let (s, d, _, r) = frame_fields(f, a.radius)?;
         let rabs: Vec<f64> = r.iter().map(|x| x.abs()).collect();
         let (all, _) = pair_histogram(&f.positions, &bx, a.r_max, a.dr, None);
-        let c: Vec<Vec<f64>> = [&s, &d, &rabs].iter().map(|q| threshold_correlation(&f.positions, &threshold(q, a.fraction), &bx, a.r_max, a.dr, &all)).collect();
+        let c: Vec<Vec<f64>> = [&s, &d, &rabs]
+            .iter()
+            .map(|q| {
+                threshold_correlation(
+                    &f.positions,
+                    &threshold(q, a.fraction),
+                    &bx,
+                    a.r_max,
+                    a.dr,
+                    &all,
+                )
+            })
+            .collect();
         let cs = value_correlation(&f.positions, &s, &bx, a.r_max, a.dr);
         for k in 0..all.len() {
             rows[0].push(f.t);
@@ -394,16 +519,50 @@ fn correlate_dim<const D: usize>(ctx: &Ctx, a: &CorrelateArgs) -> Result<()> {
         Ok(())
     })?;
     let [t, r, cv, cd, cr, csp] = rows;
-    ctx.save("correlation", frame(vec![col("t", t), col("r", r), col("C_chi_v", cv), col("C_chi_D2", cd), col("C_chi_abs_dV_dt", cr), col("C_speed", csp), col("pairs", pairs)])?)?;
+    ctx.save(
+        "correlation",
+        frame(vec![
+            col("t", t),
+            col("r", r),
+            col("C_chi_v", cv),
+            col("C_chi_D2", cd),
+            col("C_chi_abs_dV_dt", cr),
+            col("C_speed", csp),
+            col("pairs", pairs),
+        ])?,
+    )?;
     let [lt, lv, ld, lr] = ls;
     // l* grows: fit l* ~ t^γ as a "decay" with exponent −γ.
-    let lo = a.fit_min.unwrap_or(lt.iter().copied().fold(f64::INFINITY, f64::min));
+    let lo = a
+        .fit_min
+        .unwrap_or(lt.iter().copied().fold(f64::INFINITY, f64::min));
     let hi = a.fit_max.unwrap_or(lt.iter().copied().fold(0.0, f64::max));
     let fit = power_law(&lt, &lv, lo, hi, 1000);
-    ctx.save("l_star", frame(vec![col("t", lt), col("l_star_chi_v", lv), col("l_star_chi_D2", ld), col("l_star_chi_abs_dV_dt", lr)])?)?;
+    ctx.save(
+        "l_star",
+        frame(vec![
+            col("t", lt),
+            col("l_star_chi_v", lv),
+            col("l_star_chi_D2", ld),
+            col("l_star_chi_abs_dV_dt", lr),
+        ])?,
+    )?;
     if let Some(f) = fit {
-        println!("l*(chi_v) ~ t^{:.4} over [{}, {}] (stderr {:.4}, half-window spread {:.4}, {} frames)", -f.alpha, f.t_min, f.t_max, f.stderr, f.spread, f.points);
-        ctx.save("l_star_fit", frame(vec![col("quantity", vec!["l_star_chi_v".to_string()]), col("gamma", vec![-f.alpha]), col("stderr", vec![f.stderr]), col("spread", vec![f.spread]), col("t_min", vec![f.t_min]), col("t_max", vec![f.t_max])])?)?;
+        println!(
+            "l*(chi_v) ~ t^{:.4} over [{}, {}] (stderr {:.4}, half-window spread {:.4}, {} frames)",
+            -f.alpha, f.t_min, f.t_max, f.stderr, f.spread, f.points
+        );
+        ctx.save(
+            "l_star_fit",
+            frame(vec![
+                col("quantity", vec!["l_star_chi_v".to_string()]),
+                col("gamma", vec![-f.alpha]),
+                col("stderr", vec![f.stderr]),
+                col("spread", vec![f.spread]),
+                col("t_min", vec![f.t_min]),
+                col("t_max", vec![f.t_max]),
+            ])?,
+        )?;
     }
     Ok(())
 }
@@ -425,7 +584,10 @@ pub fn msd(a: &MsdArgs) -> Result<()> {
     let ctx = Ctx::open(&common, "msd", &[("waiting", format!("{:?}", a.waiting))])?;
     let all = ctx.frame_times.clone();
     let waiting = if a.waiting.is_empty() {
-        let decades: Vec<f64> = (-2..=8).map(|e| 10f64.powi(e)).filter(|t| *t >= all[0] && *t < all[all.len() - 1]).collect();
+        let decades: Vec<f64> = (-2..=8)
+            .map(|e| 10f64.powi(e))
+            .filter(|t| *t >= all[0] && *t < all[all.len() - 1])
+            .collect();
         select_times(&all, &decades)?
     } else {
         select_times(&all, &a.waiting)?
@@ -455,10 +617,20 @@ fn msd_dim<const D: usize>(ctx: &Ctx, waiting: Vec<f64>) -> Result<()> {
             col("t_w", rows.iter().map(|r| r.t_w).collect::<Vec<_>>()),
             col("dt", rows.iter().map(|r| r.dt).collect::<Vec<_>>()),
             col("msd", rows.iter().map(|r| r.msd).collect::<Vec<_>>()),
-            col("dt_sqrt_v2", rows.iter().map(|r| r.collapse).collect::<Vec<_>>()),
+            col(
+                "dt_sqrt_v2",
+                rows.iter().map(|r| r.collapse).collect::<Vec<_>>(),
+            ),
         ])?,
     )?;
-    ctx.save("msd_nu", frame(vec![col("t_w", nu.iter().map(|r| r.t_w).collect::<Vec<_>>()), col("dt", nu.iter().map(|r| r.dt).collect::<Vec<_>>()), col("nu", nu.iter().map(|r| r.nu).collect::<Vec<_>>())])?)?;
+    ctx.save(
+        "msd_nu",
+        frame(vec![
+            col("t_w", nu.iter().map(|r| r.t_w).collect::<Vec<_>>()),
+            col("dt", nu.iter().map(|r| r.dt).collect::<Vec<_>>()),
+            col("nu", nu.iter().map(|r| r.nu).collect::<Vec<_>>()),
+        ])?,
+    )?;
     Ok(())
 }
 
@@ -480,9 +652,21 @@ pub struct DisplacementArgs {
 pub fn displacements(a: &DisplacementArgs) -> Result<()> {
     let mut common = a.common.clone();
     common.times = vec![a.from, a.to];
-    let ctx = Ctx::open(&common, "displacements", &[("from", a.from.to_string()), ("to", a.to.to_string()), ("sub_box", format!("{:?}", a.sub_box))])?;
+    let ctx = Ctx::open(
+        &common,
+        "displacements",
+        &[
+            ("from", a.from.to_string()),
+            ("to", a.to.to_string()),
+            ("sub_box", format!("{:?}", a.sub_box)),
+        ],
+    )?;
     if ctx.frame_times.len() != 2 {
-        bail!("`from` = {} and `to` = {} select the same frame", a.from, a.to);
+        bail!(
+            "`from` = {} and `to` = {} select the same frame",
+            a.from,
+            a.to
+        );
     }
     match ctx.replay.dim() {
         2 => displacements_dim::<2>(&ctx, a),
@@ -492,7 +676,11 @@ pub fn displacements(a: &DisplacementArgs) -> Result<()> {
 
 fn displacements_dim<const D: usize>(ctx: &Ctx, a: &DisplacementArgs) -> Result<()> {
     if !a.sub_box.is_empty() && a.sub_box.len() != 2 * D {
-        bail!("invalid `sub_box`: give {} numbers (lower then upper corner), got {}", 2 * D, a.sub_box.len());
+        bail!(
+            "invalid `sub_box`: give {} numbers (lower then upper corner), got {}",
+            2 * D,
+            a.sub_box.len()
+        );
     }
     let mut frames: Vec<Frame<D>> = Vec::new();
     ctx.for_frames::<D>(|f| {
@@ -500,7 +688,9 @@ fn displacements_dim<const D: usize>(ctx: &Ctx, a: &DisplacementArgs) -> Result<
         Ok(())
     })?;
     let (f0, f1) = (&frames[0], &frames[1]);
-    let inside = |x: &Vector<D>| a.sub_box.is_empty() || (0..D).all(|k| x[k] >= a.sub_box[k] && x[k] < a.sub_box[D + k]);
+    let inside = |x: &Vector<D>| {
+        a.sub_box.is_empty() || (0..D).all(|k| x[k] >= a.sub_box[k] && x[k] < a.sub_box[D + k])
+    };
     let mut id = Vec::new();
     let mut x: Vec<Vec<f64>> = vec![Vec::new(); D];
     let mut dx: Vec<Vec<f64>> = vec![Vec::new(); D];
@@ -562,13 +752,24 @@ pub fn intermittency(a: &IntermittencyArgs) -> Result<()> {
     }
     let mut common = a.common.clone();
     common.times = a.at.map(|t| vec![t]).unwrap_or_default();
-    let mut ctx = Ctx::open(&common, "intermittency", &[("at", format!("{:?}", a.at)), ("width", a.width.to_string()), ("radius", a.radius.to_string())])?;
+    let mut ctx = Ctx::open(
+        &common,
+        "intermittency",
+        &[
+            ("at", format!("{:?}", a.at)),
+            ("width", a.width.to_string()),
+            ("radius", a.radius.to_string()),
+        ],
+    )?;
     if a.at.is_none() {
         let last = *ctx.frame_times.last().unwrap_or(&0.0);
         ctx.frame_times = vec![last];
     }
     if ctx.replay.header().tracer_ids.is_empty() {
-        return Err(ctx.replay.missing("/tracers", " (record them with [record.tracers] count > 0)").into());
+        return Err(ctx
+            .replay
+            .missing("/tracers", " (record them with [record.tracers] count > 0)")
+            .into());
     }
     match ctx.replay.dim() {
         2 => intermittency_dim::<2>(&ctx, a),
@@ -603,9 +804,20 @@ fn intermittency_dim<const D: usize>(ctx: &Ctx, a: &IntermittencyArgs) -> Result
         }
     }
     if samples == 0 {
-        return Err(ctx.replay.missing("/tracers", " (the tracer windows held no step)").into());
+        return Err(ctx
+            .replay
+            .missing("/tracers", " (the tracer windows held no step)")
+            .into());
     }
-    ctx.save("tracer_signals", frame(vec![col("t", t), col("id", id), col("D2", dd), col("dV_i_dt", rr)])?)?;
+    ctx.save(
+        "tracer_signals",
+        frame(vec![
+            col("t", t),
+            col("id", id),
+            col("D2", dd),
+            col("dV_i_dt", rr),
+        ])?,
+    )?;
     let mut hist: std::collections::BTreeMap<(i64, i64), u64> = Default::default();
     let mut skipped = 0u64;
     let mut at = f64::NAN;
@@ -614,7 +826,12 @@ fn intermittency_dim<const D: usize>(ctx: &Ctx, a: &IntermittencyArgs) -> Result
         let (_, d, _, r) = frame_fields(f, a.radius)?;
         for (x, y) in d.iter().zip(&r) {
             if *x > 0.0 && y.abs() > 0.0 && x.is_finite() && y.is_finite() {
-                *hist.entry(((x.log10() / a.width).floor() as i64, (y.abs().log10() / a.width).floor() as i64)).or_default() += 1;
+                *hist
+                    .entry((
+                        (x.log10() / a.width).floor() as i64,
+                        (y.abs().log10() / a.width).floor() as i64,
+                    ))
+                    .or_default() += 1;
             } else {
                 skipped += 1;
             }
@@ -628,8 +845,18 @@ fn intermittency_dim<const D: usize>(ctx: &Ctx, a: &IntermittencyArgs) -> Result
         "joint_histogram",
         frame(vec![
             col("t", vec![at; n]),
-            col("log10_D2", keys.iter().map(|k| (k.0 as f64 + 0.5) * w).collect::<Vec<_>>()),
-            col("log10_abs_dV_dt", keys.iter().map(|k| (k.1 as f64 + 0.5) * w).collect::<Vec<_>>()),
+            col(
+                "log10_D2",
+                keys.iter()
+                    .map(|k| (k.0 as f64 + 0.5) * w)
+                    .collect::<Vec<_>>(),
+            ),
+            col(
+                "log10_abs_dV_dt",
+                keys.iter()
+                    .map(|k| (k.1 as f64 + 0.5) * w)
+                    .collect::<Vec<_>>(),
+            ),
             col("count", counts),
             col("skipped_nonpositive_or_nan", vec![skipped; n]),
         ])?,
@@ -641,18 +868,46 @@ fn intermittency_dim<const D: usize>(ctx: &Ctx, a: &IntermittencyArgs) -> Result
 
 /// Every analysis the recording supports, with default parameters.
 pub fn all(c: &Common) -> Result<()> {
-    decay(&DecayArgs { common: c.clone(), fit_min: 10.0, fit_max: None })?;
-    speeds(&SpeedsArgs { common: c.clone(), width: 0.1 })?;
-    fields(&FieldsArgs { common: c.clone(), fraction: 0.1, radius: 3.0 })?;
+    decay(&DecayArgs {
+        common: c.clone(),
+        fit_min: 10.0,
+        fit_max: None,
+    })?;
+    speeds(&SpeedsArgs {
+        common: c.clone(),
+        width: 0.1,
+    })?;
+    fields(&FieldsArgs {
+        common: c.clone(),
+        fraction: 0.1,
+        radius: 3.0,
+    })?;
     let r = Replay::open(&c.input)?;
     let l = r.header().box_side;
     let has_tracers = !r.header().tracer_ids.is_empty();
     drop(r);
     let r_max = 50f64.min(0.45 * l).floor();
-    correlate(&CorrelateArgs { common: c.clone(), r_max, dr: 1.0, fraction: 0.1, threshold: 0.05, radius: 3.0, fit_min: None, fit_max: None })?;
-    msd(&MsdArgs { common: c.clone(), waiting: Vec::new() })?;
+    correlate(&CorrelateArgs {
+        common: c.clone(),
+        r_max,
+        dr: 1.0,
+        fraction: 0.1,
+        threshold: 0.05,
+        radius: 3.0,
+        fit_min: None,
+        fit_max: None,
+    })?;
+    msd(&MsdArgs {
+        common: c.clone(),
+        waiting: Vec::new(),
+    })?;
     if has_tracers {
-        intermittency(&IntermittencyArgs { common: c.clone(), at: None, width: 0.2, radius: 3.0 })?;
+        intermittency(&IntermittencyArgs {
+            common: c.clone(),
+            at: None,
+            width: 0.2,
+            radius: 3.0,
+        })?;
     } else {
         println!("intermittency: skipped, the recording has no tracer stream");
     }

@@ -36,11 +36,20 @@ pub fn main(a: &Args) -> Result<()> {
     let radii = species_radii(a.n);
     let l = box_length(2, &radii, 0.9);
     let bx = PeriodicBox::<2>::new(l);
-    let pos: Vec<[f64; 2]> = (0..a.n).map(|i| [uniform(1, Purpose::InitialPosition, 0, 2 * i as u64) * l, uniform(1, Purpose::InitialPosition, 0, 2 * i as u64 + 1) * l]).collect();
-    let vel: Vec<[f64; 2]> = (0..a.n).map(|i| {
-        let (x, y) = normal_pair(2, Purpose::ThermalNoise, 0, i as u64);
-        [x, y]
-    }).collect();
+    let pos: Vec<[f64; 2]> = (0..a.n)
+        .map(|i| {
+            [
+                uniform(1, Purpose::InitialPosition, 0, 2 * i as u64) * l,
+                uniform(1, Purpose::InitialPosition, 0, 2 * i as u64 + 1) * l,
+            ]
+        })
+        .collect();
+    let vel: Vec<[f64; 2]> = (0..a.n)
+        .map(|i| {
+            let (x, y) = normal_pair(2, Purpose::ThermalNoise, 0, i as u64);
+            [x, y]
+        })
+        .collect();
     let (t_d2, d) = best(a.reps, || -> Result<Vec<f64>> {
         let list = neighbours_within(&pos, &bx, 3.0)?;
         Ok(d2(&pos, &vel, &bx, &list))
@@ -51,8 +60,67 @@ pub fn main(a: &Args) -> Result<()> {
         let (all, _) = pair_histogram(&pos, &bx, a.r_max, 1.0, None);
         threshold_correlation(&pos, &chi, &bx, a.r_max, 1.0, &all)
     });
-    println!("{:<46} {:>10}", "kernel (N = {n}, d = 2, 2 threads)".replace("{n}", &a.n.to_string()), "seconds");
+    // Replay: frames of the same configuration written uncompressed, then read back whole.
+    let dir = std::env::temp_dir().join(format!("softjam-abench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join("frames.mcap");
+    let header = softjam_schema::wire::RunHeader {
+        dim: 2,
+        n: a.n as u64,
+        box_side: l,
+        radii: radii.clone(),
+        ..Default::default()
+    };
+    let opts = softjam_record::RecordOptions {
+        compression: softjam_record::Compression::None,
+        ..Default::default()
+    };
+    let rec = softjam_record::Recorder::<2>::create(&path, &header, &opts)?;
+    let frames = 20;
+    for k in 0..frames {
+        let (p, images): (Vec<_>, Vec<_>) = pos.iter().map(|x| bx.wrap(x)).unzip();
+        rec.frame(softjam_core::Frame {
+            step: k,
+            t: k as f64,
+            box_side: l,
+            radii: radii.clone(),
+            positions: p,
+            images,
+            velocities: vel.clone(),
+        })?;
+    }
+    rec.finish()?;
+    let bytes = softjam_record::Replay::open(&path)?
+        .stats()?
+        .topics
+        .get("/frames")
+        .map_or(0, |t| t.bytes);
+    let (t_read, got) = best(a.reps, || -> Result<usize> {
+        let r = softjam_record::Replay::open(&path)?;
+        let mut k = 0;
+        for f in r.frames::<2>()? {
+            k += f?.len();
+        }
+        Ok(k)
+    });
+    anyhow::ensure!(got? == a.n * frames as usize, "replay lost frames");
+    std::fs::remove_dir_all(&dir).ok();
+    println!(
+        "{:<46} {:>10}",
+        "kernel (N = {n}, d = 2, 2 threads)".replace("{n}", &a.n.to_string()),
+        "seconds"
+    );
     println!("{:<46} {:>10.4}", "neighbours within 3 + D²", t_d2);
-    println!("{:<46} {:>10.4}", format!("χ correlation to r_max = {}", a.r_max), t_c);
+    println!(
+        "{:<46} {:>10.4}",
+        format!("χ correlation to r_max = {}", a.r_max),
+        t_c
+    );
+    println!(
+        "{:<46} {:>10.4}   ({:.2} GB/s of uncompressed frame data)",
+        format!("replay of {frames} frames ({bytes} bytes)"),
+        t_read,
+        bytes as f64 / t_read / 1e9
+    );
     Ok(())
 }

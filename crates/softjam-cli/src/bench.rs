@@ -158,13 +158,21 @@ pub struct RecordRow {
 /// step) with and without the recorder; medians of alternating repeats.
 fn record_overhead(n: usize, threads: usize, reps: usize) -> Result<RecordRow> {
     use softjam_sim::init::{configuration, initial_system};
-    let cfg = softjam_sim::RunConfig { n: n as u64, dt: Some(DT), t_end: 30.0, skin: SKIN, ..Default::default() };
+    let cfg = softjam_sim::RunConfig {
+        n: n as u64,
+        dt: Some(DT),
+        t_end: 30.0,
+        skin: SKIN,
+        ..Default::default()
+    };
     let plan = cfg.validate()?;
     let schedule = crate::simulate::frame_schedule(&plan);
     let dir = std::env::temp_dir().join(format!("softjam-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("bench.mcap");
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
     let (mut without, mut with) = (Vec::new(), Vec::new());
     let mut last = None;
     for _ in 0..reps {
@@ -175,12 +183,34 @@ fn record_overhead(n: usize, threads: usize, reps: usize) -> Result<RecordRow> {
             let t0 = Instant::now();
             let out = pool.install(|| -> Result<_> {
                 if recorded {
-                    let header = crate::recording::run_header(&plan, conf.box_side, &conf.radii, &schedule);
-                    let mut rec = softjam_record::Recorder::<2>::create(&path, &header, &crate::recording::record_options(&plan.config)?)?;
-                    let s = softjam_sim::run(&plan, &mut sys, &schedule, &mut [&mut rec], &stop, Default::default())?;
+                    let header =
+                        crate::recording::run_header(&plan, conf.box_side, &conf.radii, &schedule);
+                    let mut rec = softjam_record::Recorder::<2>::create(
+                        &path,
+                        &header,
+                        &crate::recording::record_options(&plan.config)?,
+                    )?;
+                    let s = softjam_sim::run(
+                        &plan,
+                        &mut sys,
+                        &schedule,
+                        &mut [&mut rec],
+                        &stop,
+                        Default::default(),
+                    )?;
                     Ok((s, Some(rec.finish()?)))
                 } else {
-                    Ok((softjam_sim::run(&plan, &mut sys, &schedule, &mut [], &stop, Default::default())?, None))
+                    Ok((
+                        softjam_sim::run(
+                            &plan,
+                            &mut sys,
+                            &schedule,
+                            &mut [],
+                            &stop,
+                            Default::default(),
+                        )?,
+                        None,
+                    ))
                 }
             })?;
             let dt = t0.elapsed().as_secs_f64();
@@ -200,7 +230,12 @@ fn record_overhead(n: usize, threads: usize, reps: usize) -> Result<RecordRow> {
     let (summary, rec) = last.ok_or_else(|| anyhow::anyhow!("no repeat ran"))?;
     let rec = rec.ok_or_else(|| anyhow::anyhow!("no recording summary"))?;
     let st = softjam_record::Replay::open(&path)?.stats()?;
-    let non_frame: u64 = st.topics.iter().filter(|(t, _)| t.as_str() != "/frames").map(|(_, s)| s.bytes).sum();
+    let non_frame: u64 = st
+        .topics
+        .iter()
+        .filter(|(t, _)| t.as_str() != "/frames")
+        .map(|(_, s)| s.bytes)
+        .sum();
     let frames = st.topics.get("/frames").map_or(0, |s| s.messages);
     let on_disk_frames = rec.bytes_on_disk.saturating_sub(non_frame) as f64;
     std::fs::remove_dir_all(&dir).ok();
@@ -242,7 +277,11 @@ pub fn main(args: &BenchArgs) -> Result<()> {
             "unknown protocol `{protocol}`: allowed are `peer`, `late`, `record`"
         );
         if protocol == "record" {
-            let n = if args.quick { 1 << 12 } else { args.n.unwrap_or(1 << 18) };
+            let n = if args.quick {
+                1 << 12
+            } else {
+                args.n.unwrap_or(1 << 18)
+            };
             for &th in &args.threads {
                 let r = record_overhead(n, th, if args.quick { 1 } else { 3 })?;
                 if args.json {

@@ -33,14 +33,32 @@ pub fn run_header(plan: &Plan, box_side: f64, radii: &[f64], frames: &Schedule) 
         schedule: Some(wire::RecordingSchedule {
             frame_times: frames.times().to_vec(),
             diagnostics_every: c.record.diagnostics_every,
-            tracers_every: if c.record.tracers.count > 0 { c.record.tracers.every } else { 0 },
-            tracer_windows: c.record.tracers.windows.iter().map(|w| wire::Window { t_start: w[0], t_end: w[1], every: c.record.tracers.every as f64 }).collect(),
+            tracers_every: if c.record.tracers.count > 0 {
+                c.record.tracers.every
+            } else {
+                0
+            },
+            tracer_windows: c
+                .record
+                .tracers
+                .windows
+                .iter()
+                .map(|w| wire::Window {
+                    t_start: w[0],
+                    t_end: w[1],
+                    every: c.record.tracers.every as f64,
+                })
+                .collect(),
             checkpoint_every_steps: c.record.checkpoint_every_steps,
         }),
         position_convention: "wrapped_with_images".into(),
         velocity_precision: c.record.velocities.clone(),
         log_time_convention: "log_time = round(t * 1e9) ns: simulated time shows as seconds".into(),
-        tracer_ids: softjam_sim::system::choose_tracers(radii.len(), c.record.tracers.count as usize, c.record.tracers.seed),
+        tracer_ids: softjam_sim::system::choose_tracers(
+            radii.len(),
+            c.record.tracers.count as usize,
+            c.record.tracers.seed,
+        ),
         t_start: 0.0,
         step_start: 0,
     }

@@ -9,7 +9,10 @@ fn sim() -> Command {
 }
 
 fn analyze(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_softjam-analyze")).args(args).output().expect("runs")
+    Command::new(env!("CARGO_BIN_EXE_softjam-analyze"))
+        .args(args)
+        .output()
+        .expect("runs")
 }
 
 fn dir() -> PathBuf {
@@ -21,10 +24,24 @@ fn dir() -> PathBuf {
 fn record(name: &str, tracers: bool) -> PathBuf {
     let d = dir();
     let cfg = d.join(format!("{name}.toml"));
-    let extra = if tracers { "[record.tracers]\ncount = 10\nevery = 4\nwindows = [[20.0, 30.0]]\n" } else { "" };
-    std::fs::write(&cfg, format!("version = 1\nn = 2048\nt_end = 100.0\n[frames]\nper_decade = 3\n{extra}")).expect("config");
+    let extra = if tracers {
+        "[record.tracers]\ncount = 10\nevery = 4\nwindows = [[20.0, 30.0]]\n"
+    } else {
+        ""
+    };
+    std::fs::write(
+        &cfg,
+        format!("version = 1\nn = 2048\nt_end = 100.0\n[frames]\nper_decade = 3\n{extra}"),
+    )
+    .expect("config");
     let out = d.join(format!("{name}.mcap"));
-    let o = sim().args(["run", "--quiet", "--config"]).arg(&cfg).arg("--out").arg(&out).output().expect("sim");
+    let o = sim()
+        .args(["run", "--quiet", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("sim");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     out
 }
@@ -44,25 +61,57 @@ fn all_writes_every_table_with_provenance() {
     let out = dir().join("all-out");
     let o = analyze(&["all", s(&rec), "--out", s(&out)]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for t in ["decay", "decay_fits", "speeds", "fields", "correlation", "l_star", "msd", "msd_nu", "tracer_signals", "joint_histogram"] {
+    for t in [
+        "decay",
+        "decay_fits",
+        "speeds",
+        "fields",
+        "correlation",
+        "l_star",
+        "msd",
+        "msd_nu",
+        "tracer_signals",
+        "joint_histogram",
+    ] {
         assert!(out.join(format!("{t}.parquet")).exists(), "{t} missing");
     }
     let fields = read(&out.join("fields.parquet"));
     let frames = 7; // t = 1 .. 100 at 3 per decade
     assert_eq!(fields.height(), 2048 * frames);
     // Exactly floor(0.1 N + 0.5) = 205 hot particles per frame in each χ.
-    let ca = fields.column("chi_D2").expect("column").i32().expect("i32").clone();
+    let ca = fields
+        .column("chi_D2")
+        .expect("column")
+        .i32()
+        .expect("i32")
+        .clone();
     let chi: i64 = (0..ca.len()).filter_map(|k| ca.get(k)).map(i64::from).sum();
     assert_eq!(chi, 205 * frames as i64);
     // Provenance in the Parquet key-value metadata.
     let mut r = ParquetReader::new(std::fs::File::open(out.join("fields.parquet")).expect("open"));
-    let md = r.get_metadata().expect("metadata").key_value_metadata().clone().unwrap_or_default();
+    let md = r
+        .get_metadata()
+        .expect("metadata")
+        .key_value_metadata()
+        .clone()
+        .unwrap_or_default();
     let keys: Vec<String> = md.iter().map(|kv| kv.key.clone()).collect();
-    for k in ["softjam_version", "input_blake3", "param.fraction", "input_truncated"] {
+    for k in [
+        "softjam_version",
+        "input_blake3",
+        "param.fraction",
+        "input_truncated",
+    ] {
         assert!(keys.iter().any(|x| x == k), "{k} missing from {keys:?}");
     }
     let decay = read(&out.join("decay_fits.parquet"));
-    let alpha = decay.column("alpha").expect("alpha").f64().expect("f64").get(0).expect("row");
+    let alpha = decay
+        .column("alpha")
+        .expect("alpha")
+        .f64()
+        .expect("f64")
+        .get(0)
+        .expect("row");
     assert!(alpha > 0.5 && alpha < 1.2, "v_rms exponent {alpha}");
 }
 
@@ -74,7 +123,10 @@ fn errors_say_what_is_wrong() {
     assert!(!o.status.success() && e.contains("/tracers"), "{e}");
     let o = analyze(&["correlate", s(&rec), "--r-max", "1000"]);
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("`r_max` = 1000") && e.contains("L/2"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("`r_max` = 1000") && e.contains("L/2"),
+        "{e}"
+    );
     let o = analyze(&["fields", s(&rec), "--times", "5000"]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("`times` = 5000"), "{e}");
@@ -85,13 +137,26 @@ fn errors_say_what_is_wrong() {
     std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4]).expect("write");
     let o = analyze(&["speeds", s(&cut)]);
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("truncated") && e.contains("--allow-truncated") && !e.contains("panicked"), "{e}");
+    assert!(
+        !o.status.success()
+            && e.contains("truncated")
+            && e.contains("--allow-truncated")
+            && !e.contains("panicked"),
+        "{e}"
+    );
     let out = dir().join("cut-out");
     let o = analyze(&["speeds", s(&cut), "--allow-truncated", "--out", s(&out)]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let mut r = ParquetReader::new(std::fs::File::open(out.join("speeds.parquet")).expect("open"));
-    let md = r.get_metadata().expect("metadata").key_value_metadata().clone().unwrap_or_default();
-    assert!(md.iter().any(|kv| kv.key == "input_truncated" && kv.value.as_deref() == Some("true")));
+    let md = r
+        .get_metadata()
+        .expect("metadata")
+        .key_value_metadata()
+        .clone()
+        .unwrap_or_default();
+    assert!(md
+        .iter()
+        .any(|kv| kv.key == "input_truncated" && kv.value.as_deref() == Some("true")));
 }
 
 #[test]

@@ -34,7 +34,10 @@ fn assert_rejected(args: &[&str], out: &Path, expect: &[&str]) {
         assert!(err.contains(e), "{args:?}: expected {e:?} in {err}");
     }
     assert!(!out.exists(), "{args:?} left {} behind", out.display());
-    assert!(!out.with_extension("csv").exists(), "{args:?} left a CSV behind");
+    assert!(
+        !out.with_extension("csv").exists(),
+        "{args:?} left a CSV behind"
+    );
     assert!(!err.contains("panicked"), "{err}");
 }
 

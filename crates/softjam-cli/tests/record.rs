@@ -40,13 +40,21 @@ fn messages(p: &Path) -> Vec<(String, u64, u32, Vec<u8>)> {
 }
 
 fn full_run(cfg: &Path, out: &Path) {
-    let o = bin().args(["run", "--quiet", "--config"]).arg(cfg).arg("--out").arg(out).output().expect("runs");
+    let o = bin()
+        .args(["run", "--quiet", "--config"])
+        .arg(cfg)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
 /// A delay in [lo, hi) ms that differs from run to run; printed so a failure can be replayed.
 fn random_delay(lo: u64, hi: u64) -> Duration {
-    let nanos = SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos() as u64);
+    let nanos = SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map_or(0, |d| d.subsec_nanos() as u64);
     let ms = lo + nanos % (hi - lo);
     eprintln!("stopping the run after {ms} ms");
     Duration::from_millis(ms)
@@ -56,7 +64,16 @@ fn assert_same(a: &Path, b: &Path) {
     let (ma, mb) = (messages(a), messages(b));
     assert_eq!(ma.len(), mb.len(), "message counts differ");
     for (i, (x, y)) in ma.iter().zip(&mb).enumerate() {
-        assert!(x == y, "message {i} differs: {} t={} step={} vs {} t={} step={}", x.0, x.1, x.2, y.0, y.1, y.2);
+        assert!(
+            x == y,
+            "message {i} differs: {} t={} step={} vs {} t={} step={}",
+            x.0,
+            x.1,
+            x.2,
+            y.0,
+            y.1,
+            y.2
+        );
     }
 }
 
@@ -75,7 +92,11 @@ fn start_and_stop(cfg: &Path, out: &Path, signal: &str) -> bool {
         return false; // finished before the signal: nothing to test this time
     }
     let pid = child.id().to_string();
-    let ok = Command::new("kill").args([signal, &pid]).status().expect("kill").success();
+    let ok = Command::new("kill")
+        .args([signal, &pid])
+        .status()
+        .expect("kill")
+        .success();
     assert!(ok);
     let t = Instant::now();
     let status = child.wait().expect("wait");
@@ -98,14 +119,27 @@ fn sigterm_checkpoints_finishes_and_resumes_bit_for_bit() {
     }
     let r = Replay::open(&b).expect("open");
     assert!(r.is_finished(), "SIGTERM leaves a finished file");
-    assert!(r.last_checkpoint::<2>().expect("read").is_some(), "and a checkpoint");
+    assert!(
+        r.last_checkpoint::<2>().expect("read").is_some(),
+        "and a checkpoint"
+    );
     drop(r);
     let c = tmp("term-c.mcap");
-    let o = bin().args(["resume", "--quiet"]).arg(&b).arg("--out").arg(&c).output().expect("resume");
+    let o = bin()
+        .args(["resume", "--quiet"])
+        .arg(&b)
+        .arg("--out")
+        .arg(&c)
+        .output()
+        .expect("resume");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_same(&a, &c);
     // Resuming in place rewrites the input.
-    let o = bin().args(["resume", "--quiet"]).arg(&b).output().expect("resume in place");
+    let o = bin()
+        .args(["resume", "--quiet"])
+        .arg(&b)
+        .output()
+        .expect("resume in place");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_same(&a, &b);
 }
@@ -127,11 +161,22 @@ fn sigkill_leaves_a_readable_prefix_that_resumes_bit_for_bit() {
     let has_checkpoint = r.last_checkpoint::<2>().expect("read").is_some();
     drop(r);
     let recovered = tmp("kill-recovered.mcap");
-    let o = bin().arg("recover").arg(&b).arg(&recovered).output().expect("recover");
+    let o = bin()
+        .arg("recover")
+        .arg(&b)
+        .arg(&recovered)
+        .output()
+        .expect("recover");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(Replay::open(&recovered).expect("open").is_finished());
     let c = tmp("kill-c.mcap");
-    let o = bin().args(["resume", "--quiet"]).arg(&b).arg("--out").arg(&c).output().expect("resume");
+    let o = bin()
+        .args(["resume", "--quiet"])
+        .arg(&b)
+        .arg("--out")
+        .arg(&c)
+        .output()
+        .expect("resume");
     if !has_checkpoint {
         assert!(!o.status.success());
         assert!(String::from_utf8_lossy(&o.stderr).contains("no checkpoint"));
@@ -148,7 +193,10 @@ fn inspect_reports_an_unfinished_file_and_a_garbage_one() {
     full_run(&cfg, &a);
     let o = bin().arg("inspect").arg(&a).output().expect("inspect");
     let s = String::from_utf8_lossy(&o.stdout);
-    assert!(s.contains("finished    yes") && s.contains("/frames") && s.contains("N = 8192"), "{s}");
+    assert!(
+        s.contains("finished    yes") && s.contains("/frames") && s.contains("N = 8192"),
+        "{s}"
+    );
     let bytes = std::fs::read(&a).expect("read");
     let cut = tmp("insp-cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("write");
@@ -159,5 +207,8 @@ fn inspect_reports_an_unfinished_file_and_a_garbage_one() {
     std::fs::write(&junk, b"nope").expect("write");
     let o = bin().arg("inspect").arg(&junk).output().expect("inspect");
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("not an MCAP recording") && !e.contains("panicked"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("not an MCAP recording") && !e.contains("panicked"),
+        "{e}"
+    );
 }

@@ -456,14 +456,29 @@ pub struct RadiusQuery<'a, const D: usize> {
 
 impl<'a, const D: usize> RadiusQuery<'a, D> {
     /// `radius` must be below L/2 so that minimum images are unique.
-    pub fn new(pos: &'a [Vector<D>], bx: &PeriodicBox<D>, radius: f64) -> Result<Self, NeighbourError> {
+    pub fn new(
+        pos: &'a [Vector<D>],
+        bx: &PeriodicBox<D>,
+        radius: f64,
+    ) -> Result<Self, NeighbourError> {
         if !(bx.side() > 2.0 * radius) {
-            return Err(NeighbourError::BoxTooSmall { l: bx.side(), cutoff: radius, min: 2.0 * radius });
+            return Err(NeighbourError::BoxTooSmall {
+                l: bx.side(),
+                cutoff: radius,
+                min: 2.0 * radius,
+            });
         }
         let grid = Grid::new(bx, radius);
         let keys: Vec<u32> = pos.iter().map(|x| grid.cell_of(x)).collect();
         let (cell_start, items) = grid.counting_sort(&keys);
-        Ok(Self { pos, bx: *bx, radius, grid, cell_start, items })
+        Ok(Self {
+            pos,
+            bx: *bx,
+            radius,
+            grid,
+            cell_start,
+            items,
+        })
     }
 
     /// Indices j ≠ i with |r_i − r_j| < radius, unsorted.
@@ -490,7 +505,9 @@ impl<'a, const D: usize> RadiusQuery<'a, D> {
                 cc[k] = (c[k] + self.grid.nc + o - 1) % self.grid.nc;
             }
             let cell = self.grid.index(&cc);
-            for &j in &self.items[self.cell_start[cell] as usize..self.cell_start[cell + 1] as usize] {
+            for &j in
+                &self.items[self.cell_start[cell] as usize..self.cell_start[cell + 1] as usize]
+            {
                 test(j);
             }
         }

@@ -234,13 +234,23 @@ impl Replay {
     }
 
     /// Tracer samples in time order.
-    pub fn tracer_samples<const D: usize>(&self) -> Result<impl Iterator<Item = Result<softjam_core::TracerSample<D>, ReplayError>> + '_, ReplayError> {
+    pub fn tracer_samples<const D: usize>(
+        &self,
+    ) -> Result<
+        impl Iterator<Item = Result<softjam_core::TracerSample<D>, ReplayError>> + '_,
+        ReplayError,
+    > {
         self.check_dim::<D>()?;
         let p = self.path.display().to_string();
-        Ok(self.topic::<wire::TracerSample>(topics::TRACERS)?.map(move |w| {
-            let w = w?;
-            convert::tracers_from_wire::<D>(&w).map_err(|source| ReplayError::Wire { path: p.clone(), source })
-        }))
+        Ok(self
+            .topic::<wire::TracerSample>(topics::TRACERS)?
+            .map(move |w| {
+                let w = w?;
+                convert::tracers_from_wire::<D>(&w).map_err(|source| ReplayError::Wire {
+                    path: p.clone(),
+                    source,
+                })
+            }))
     }
 
     /// The frame whose time is nearest t.
@@ -293,6 +303,44 @@ impl Replay {
             }
         }
         Ok((rows, None))
+    }
+
+    /// The diagnostics as a Polars frame, one row per recorded step (columns as in
+    /// `schemas/softjam/v1/diagnostics.proto`), and the truncation reason when `prefix_ok`.
+    #[cfg(feature = "polars")]
+    pub fn diagnostics_frame(
+        &self,
+        prefix_ok: bool,
+    ) -> Result<(polars::prelude::DataFrame, Option<String>), ReplayError> {
+        use polars::prelude::{Column, DataFrame};
+        let (rows, why) = self.diagnostics(prefix_ok)?;
+        let f = |name: &str, g: fn(&Diagnostics) -> f64| {
+            Column::new(name.into(), rows.iter().map(g).collect::<Vec<f64>>())
+        };
+        let cols = vec![
+            Column::new(
+                "step".into(),
+                rows.iter().map(|d| d.step).collect::<Vec<u64>>(),
+            ),
+            f("t", |d| d.t),
+            f("dt", |d| d.dt),
+            f("energy", |d| d.energy),
+            f("v_rms", |d| d.v_rms),
+            f("v_max", |d| d.v_max),
+            f("dv_dt", |d| d.dv_dt),
+            f("z", |d| d.z),
+            Column::new(
+                "rebuilds".into(),
+                rows.iter().map(|d| d.rebuilds).collect::<Vec<u64>>(),
+            ),
+        ];
+        let df = DataFrame::new(rows.len(), cols).map_err(|e| ReplayError::Decode {
+            path: self.path.display().to_string(),
+            topic: topics::DIAGNOSTICS.into(),
+            log_time: 0,
+            reason: e.to_string(),
+        })?;
+        Ok((df, why))
     }
 
     /// The last checkpoint in the readable part of the file.

@@ -217,3 +217,24 @@ fn a_failing_disk_is_an_error_not_a_warning() {
         );
     }
 }
+
+#[cfg(feature = "polars")]
+#[test]
+fn diagnostics_as_a_polars_frame() {
+    let path = tmp("polars.mcap");
+    write(&path, Compression::Zstd, 5);
+    let (df, why) = Replay::open(&path)
+        .expect("open")
+        .diagnostics_frame(false)
+        .expect("frame");
+    assert!(why.is_none());
+    assert_eq!(df.height(), 5);
+    let e = df
+        .column("energy")
+        .expect("energy")
+        .f64()
+        .expect("f64")
+        .get(4)
+        .expect("row");
+    assert_eq!(e, diag(4).energy);
+}

@@ -184,9 +184,15 @@ pub fn tracers_to_wire<const D: usize>(s: &softjam_core::TracerSample<D>) -> wir
     }
 }
 
-pub fn tracers_from_wire<const D: usize>(w: &wire::TracerSample) -> Result<softjam_core::TracerSample<D>, WireError> {
+pub fn tracers_from_wire<const D: usize>(
+    w: &wire::TracerSample,
+) -> Result<softjam_core::TracerSample<D>, WireError> {
     if w.dim as usize != D {
-        return Err(WireError::Dimension { what: "tracer sample", expected: D, found: w.dim });
+        return Err(WireError::Dimension {
+            what: "tracer sample",
+            expected: D,
+            found: w.dim,
+        });
     }
     let n = w.ids.len();
     Ok(softjam_core::TracerSample {

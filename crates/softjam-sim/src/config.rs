@@ -156,14 +156,22 @@ pub struct TracerConfig {
 
 impl Default for TracerConfig {
     fn default() -> Self {
-        Self { count: 0, seed: 0, every: 10, windows: Vec::new(), radius: 3.0 }
+        Self {
+            count: 0,
+            seed: 0,
+            every: 10,
+            windows: Vec::new(),
+            radius: 3.0,
+        }
     }
 }
 
 impl TracerConfig {
     /// True when a tracer sample is due at (step, t).
     pub fn due(&self, step: u64, t: f64) -> bool {
-        self.count > 0 && step % self.every.max(1) == 0 && (self.windows.is_empty() || self.windows.iter().any(|w| t >= w[0] && t <= w[1]))
+        self.count > 0
+            && step % self.every.max(1) == 0
+            && (self.windows.is_empty() || self.windows.iter().any(|w| t >= w[0] && t <= w[1]))
     }
 }
 
@@ -461,16 +469,28 @@ impl RunConfig {
         let tr = &r.tracers;
         if tr.count > 0 {
             if !file_init && tr.count > self.n {
-                return Err(invalid("record.tracers.count", tr.count, format!("at most n = {}", self.n)));
+                return Err(invalid(
+                    "record.tracers.count",
+                    tr.count,
+                    format!("at most n = {}", self.n),
+                ));
             }
             if tr.every == 0 {
                 return Err(invalid("record.tracers.every", 0, "must be at least 1"));
             }
             if !(tr.radius > 0.0 && tr.radius.is_finite()) {
-                return Err(invalid("record.tracers.radius", tr.radius, "must be positive and finite"));
+                return Err(invalid(
+                    "record.tracers.radius",
+                    tr.radius,
+                    "must be positive and finite",
+                ));
             }
             if let Some(w) = tr.windows.iter().find(|w| !(w[0] >= 0.0 && w[1] >= w[0])) {
-                return Err(invalid("record.tracers.windows", format!("[{}, {}]", w[0], w[1]), "each window needs 0 ≤ start ≤ end"));
+                return Err(invalid(
+                    "record.tracers.windows",
+                    format!("[{}, {}]", w[0], w[1]),
+                    "each window needs 0 ≤ start ≤ end",
+                ));
             }
         }
         let n = self.n as usize;

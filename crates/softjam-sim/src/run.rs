@@ -78,7 +78,8 @@ pub fn run<const D: usize>(
     let every = c.record.checkpoint_every_steps;
     let diag_every = c.record.diagnostics_every.max(1);
     let tracer_cfg = &c.record.tracers;
-    let tracers = crate::system::choose_tracers(sys.len(), tracer_cfg.count as usize, tracer_cfg.seed);
+    let tracers =
+        crate::system::choose_tracers(sys.len(), tracer_cfg.count as usize, tracer_cfg.seed);
     let mut step = start.step;
     let mut t = start.t;
     let mut prev = start.previous;

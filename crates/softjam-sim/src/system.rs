@@ -3,9 +3,11 @@
 use rayon::prelude::*;
 use softjam_core::fields::{force_pass, pair_inverse_diameters, ForceSums, PairScratch, CHUNK};
 use softjam_core::neighbour::cell_order;
-use softjam_core::rng::{normal_pair, Purpose};
 use softjam_core::neighbour::RadiusQuery;
-use softjam_core::{Checkpoint, Frame, Harmonic, NeighbourError, PeriodicBox, TracerSample, Vector, VerletList};
+use softjam_core::rng::{normal_pair, Purpose};
+use softjam_core::{
+    Checkpoint, Frame, Harmonic, NeighbourError, PeriodicBox, TracerSample, Vector, VerletList,
+};
 
 /// Particles, their forces and the neighbour list. Arrays are kept in cell order (re-sorted
 /// at every list rebuild) for locality; `ids` maps back to the stable particle identity.
@@ -194,7 +196,13 @@ impl<const D: usize> System<D> {
     }
 
     /// The tracers (by identity) and every particle within `radius` of one, in identity order.
-    pub fn tracer_sample(&self, tracers: &[u32], radius: f64, step: u64, t: f64) -> Result<TracerSample<D>, NeighbourError> {
+    pub fn tracer_sample(
+        &self,
+        tracers: &[u32],
+        radius: f64,
+        step: u64,
+        t: f64,
+    ) -> Result<TracerSample<D>, NeighbourError> {
         let q = RadiusQuery::new(&self.pos, &self.bx, radius)?;
         let mut slot = vec![0u32; self.len()];
         for (i, &id) in self.ids.iter().enumerate() {
@@ -314,9 +322,20 @@ fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
 
 /// The tracer particles: the `count` identities with the smallest hash of (seed, id), sorted.
 pub fn choose_tracers(n: usize, count: usize, seed: u64) -> Vec<u32> {
-    let mut keyed: Vec<(u64, u32)> = (0..n as u32).map(|id| (softjam_core::rng::bits(seed, Purpose::TracerChoice, 0, u64::from(id)), id)).collect();
+    let mut keyed: Vec<(u64, u32)> = (0..n as u32)
+        .map(|id| {
+            (
+                softjam_core::rng::bits(seed, Purpose::TracerChoice, 0, u64::from(id)),
+                id,
+            )
+        })
+        .collect();
     keyed.sort_unstable();
-    let mut ids: Vec<u32> = keyed.into_iter().take(count.min(n)).map(|(_, id)| id).collect();
+    let mut ids: Vec<u32> = keyed
+        .into_iter()
+        .take(count.min(n))
+        .map(|(_, id)| id)
+        .collect();
     ids.sort_unstable();
     ids
 }

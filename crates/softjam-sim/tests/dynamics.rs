@@ -236,7 +236,11 @@ fn thermal_swell_ends_at_the_target_packing() {
 /// the same positions and velocities as a frame taken at the same step.
 #[test]
 fn tracer_samples_hold_each_tracer_neighbourhood() {
-    let mut c = RunConfig { n: 3000, t_end: 4.0, ..RunConfig::default() };
+    let mut c = RunConfig {
+        n: 3000,
+        t_end: 4.0,
+        ..RunConfig::default()
+    };
     c.record.tracers.count = 7;
     c.record.tracers.every = 1;
     c.record.tracers.windows = vec![[1.0, 3.0]];
@@ -246,7 +250,11 @@ fn tracer_samples_hold_each_tracer_neighbourhood() {
     assert!(keep.tracers.iter().all(|s| s.t >= 1.0 && s.t <= 3.0));
     assert_eq!(keep.frames.len(), 3);
     for f in &keep.frames {
-        let s = keep.tracers.iter().find(|s| s.step == f.step).expect("a sample at each frame step");
+        let s = keep
+            .tracers
+            .iter()
+            .find(|s| s.step == f.step)
+            .expect("a sample at each frame step");
         let bx = PeriodicBox::<2>::new(f.box_side);
         let mut expect: Vec<u32> = (0..3000u32)
             .filter(|&j| {

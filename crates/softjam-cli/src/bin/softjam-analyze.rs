@@ -6,7 +6,11 @@ use softjam_cli::analyze;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "softjam-analyze", version, about = "Analyse a softjam recording into long tables (Parquet or CSV)")]
+#[command(
+    name = "softjam-analyze",
+    version,
+    about = "Analyse a softjam recording into long tables (Parquet or CSV)"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
