@@ -74,6 +74,7 @@ pub fn record_options(c: &RunConfig) -> Result<RecordOptions> {
         chunk_size: c.record.chunk_size,
         flush_every: Duration::from_secs_f64(c.record.flush_seconds),
         f32_velocities: c.record.velocities == "f32",
+        energies: c.record.energies,
         frames_in_flight: 2,
     })
 }

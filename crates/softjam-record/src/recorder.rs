@@ -46,6 +46,8 @@ pub struct RecordOptions {
     pub flush_every: Duration,
     /// Velocities in frames as f32.
     pub f32_velocities: bool,
+    /// Per-particle energies V_i in frames, computed on the recorder thread.
+    pub energies: bool,
     /// Frames queued for the writer thread at most; the simulation waits beyond.
     pub frames_in_flight: usize,
 }
@@ -57,6 +59,7 @@ impl Default for RecordOptions {
             chunk_size: 4 << 20,
             flush_every: Duration::from_secs(2),
             f32_velocities: false,
+            energies: false,
             frames_in_flight: 2,
         }
     }
@@ -365,7 +368,7 @@ impl Thread {
                         (topics::DIAGNOSTICS, log_time(d.t), d.step as u32)
                     }
                     Job::Frame(f) => {
-                        convert::frame_to_wire(f, self.opts.f32_velocities, None)
+                        convert::frame_to_wire(f, self.opts.f32_velocities, energies_of(f, self.opts.energies).as_deref())
                             .encode(&mut buf)
                             .map_err(|e| RecordError::Stopped(e.to_string()))?;
                         (topics::FRAMES, log_time(f.t), f.step as u32)
@@ -431,4 +434,15 @@ impl Thread {
         sum.bytes_on_disk = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
         Ok(sum)
     }
+}
+
+/// V_i of every particle of a frame, from a contact list built here (off the simulation thread).
+fn energies_of<const D: usize>(f: &Frame<D>, wanted: bool) -> Option<Vec<f64>> {
+    if !wanted {
+        return None;
+    }
+    let bx = softjam_core::PeriodicBox::<D>::new(f.box_side);
+    let mut list = softjam_core::VerletList::<D>::new(0.05);
+    list.build(&f.positions, &f.radii, &bx).ok()?;
+    Some(softjam_core::fields::particle_energies(&softjam_core::Harmonic, &f.positions, &f.radii, &list, &bx))
 }

@@ -191,6 +191,8 @@ pub struct RecordConfig {
     pub velocities: String,
     /// A checkpoint every this many steps (0: only when interrupted).
     pub checkpoint_every_steps: u64,
+    /// Per-particle energies V_i in every frame.
+    pub energies: bool,
     pub tracers: TracerConfig,
 }
 
@@ -203,6 +205,7 @@ impl Default for RecordConfig {
             diagnostics_every: 1,
             velocities: "f64".into(),
             checkpoint_every_steps: 10_000,
+            energies: false,
             tracers: TracerConfig::default(),
         }
     }
