@@ -14,8 +14,7 @@ use softjam_analysis::table::{col, frame, write};
 use softjam_analysis::threshold::threshold;
 use softjam_core::{Frame, PeriodicBox, Vector};
 use softjam_record::{Replay, ReplayError};
-use std::io::Read;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// Options every subcommand takes.
 #[derive(Args, Debug, Clone)]
@@ -70,8 +69,16 @@ impl Ctx {
                 crate::recording::VERSION.to_string(),
             ),
             ("analysis".to_string(), analysis.to_string()),
-            ("input".to_string(), c.input.display().to_string()),
-            ("input_blake3".to_string(), hash_file(&c.input)?),
+            // The file name only, and a hash of the messages rather than of the bytes (chunk
+            // boundaries follow wall-clock flushes), so re-running a pipeline elsewhere gives
+            // byte-identical tables.
+            (
+                "input".to_string(),
+                c.input
+                    .file_name()
+                    .map_or_else(String::new, |f| f.to_string_lossy().into_owned()),
+            ),
+            ("input_messages_blake3".to_string(), hash_messages(&replay)?),
             ("input_truncated".to_string(), truncated.to_string()),
             ("frame_times".to_string(), format!("{frame_times:?}")),
         ];
@@ -130,16 +137,21 @@ impl Ctx {
     }
 }
 
-fn hash_file(p: &Path) -> Result<String> {
+/// BLAKE3 of every readable message (topic, log_time, sequence, data) in file order.
+fn hash_messages(r: &Replay) -> Result<String> {
     let mut h = blake3::Hasher::new();
-    let mut f = std::fs::File::open(p).with_context(|| format!("cannot read {}", p.display()))?;
-    let mut buf = vec![0u8; 1 << 20];
-    loop {
-        let k = f.read(&mut buf)?;
-        if k == 0 {
-            break;
+    for s in r.samples()? {
+        match s {
+            Ok(s) => {
+                h.update(s.topic.as_bytes());
+                h.update(&s.log_time.to_le_bytes());
+                h.update(&s.sequence.to_le_bytes());
+                h.update(&(s.data.len() as u64).to_le_bytes());
+                h.update(&s.data);
+            }
+            Err(ReplayError::Truncated { .. }) => break,
+            Err(e) => return Err(e.into()),
         }
-        h.update(&buf[..k]);
     }
     Ok(h.finalize().to_hex().to_string())
 }

@@ -98,7 +98,7 @@ fn all_writes_every_table_with_provenance() {
     let keys: Vec<String> = md.iter().map(|kv| kv.key.clone()).collect();
     for k in [
         "softjam_version",
-        "input_blake3",
+        "input_messages_blake3",
         "param.fraction",
         "input_truncated",
     ] {

@@ -368,9 +368,13 @@ impl Thread {
                         (topics::DIAGNOSTICS, log_time(d.t), d.step as u32)
                     }
                     Job::Frame(f) => {
-                        convert::frame_to_wire(f, self.opts.f32_velocities, energies_of(f, self.opts.energies).as_deref())
-                            .encode(&mut buf)
-                            .map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        convert::frame_to_wire(
+                            f,
+                            self.opts.f32_velocities,
+                            energies_of(f, self.opts.energies).as_deref(),
+                        )
+                        .encode(&mut buf)
+                        .map_err(|e| RecordError::Stopped(e.to_string()))?;
                         (topics::FRAMES, log_time(f.t), f.step as u32)
                     }
                     Job::Checkpoint(c) => {
@@ -444,5 +448,11 @@ fn energies_of<const D: usize>(f: &Frame<D>, wanted: bool) -> Option<Vec<f64>> {
     let bx = softjam_core::PeriodicBox::<D>::new(f.box_side);
     let mut list = softjam_core::VerletList::<D>::new(0.05);
     list.build(&f.positions, &f.radii, &bx).ok()?;
-    Some(softjam_core::fields::particle_energies(&softjam_core::Harmonic, &f.positions, &f.radii, &list, &bx))
+    Some(softjam_core::fields::particle_energies(
+        &softjam_core::Harmonic,
+        &f.positions,
+        &f.radii,
+        &list,
+        &bx,
+    ))
 }

@@ -243,16 +243,29 @@ fn diagnostics_as_a_polars_frame() {
 fn frames_can_carry_particle_energies() {
     use prost::Message;
     let path = tmp("energies.mcap");
-    let opts = RecordOptions { energies: true, ..RecordOptions::default() };
+    let opts = RecordOptions {
+        energies: true,
+        ..RecordOptions::default()
+    };
     let r = Recorder::<2>::create(&path, &header(500), &opts).expect("create");
     let f = frame(500, 1);
     r.frame(f.clone()).expect("frame");
     r.finish().expect("finish");
     let rp = Replay::open(&path).expect("open");
-    let w: wire::Frame = rp.topic::<wire::Frame>("/frames").expect("topic").next().expect("one").expect("decodes");
+    let w: wire::Frame = rp
+        .topic::<wire::Frame>("/frames")
+        .expect("topic")
+        .next()
+        .expect("one")
+        .expect("decodes");
     assert_eq!(w.energies.len(), 500);
     let bx = softjam_core::PeriodicBox::<2>::new(10.0);
-    let total = softjam_core::fields::energy_brute_force(&softjam_core::Harmonic, &f.positions, &f.radii, &bx);
+    let total = softjam_core::fields::energy_brute_force(
+        &softjam_core::Harmonic,
+        &f.positions,
+        &f.radii,
+        &bx,
+    );
     assert!((w.energies.iter().sum::<f64>() - total).abs() < 1e-9 * total.max(1.0));
     let _ = w.encoded_len();
 }

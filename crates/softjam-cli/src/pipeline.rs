@@ -1,0 +1,303 @@
+//! Executing a pipeline plan: runs (concurrently within the cores), analyses, figures, manifest.
+
+use anyhow::{bail, Context, Result};
+use softjam_pipeline::figure::{columns, lines, thin};
+use softjam_pipeline::plan::{FigureItem, RunItem};
+use softjam_pipeline::{Pipeline, Plan};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+use std::time::Instant;
+
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe()?;
+    let p = exe.with_file_name(name);
+    anyhow::ensure!(p.exists(), "{} not found next to {}", name, exe.display());
+    Ok(p)
+}
+
+fn exec(mut c: Command, what: &str) -> Result<()> {
+    let o = c.output().with_context(|| format!("cannot start {what}"))?;
+    if !o.status.success() {
+        bail!("{what} failed:\n{}", String::from_utf8_lossy(&o.stderr));
+    }
+    Ok(())
+}
+
+struct Dirs {
+    runs: PathBuf,
+    tables: PathBuf,
+    figures: PathBuf,
+}
+
+impl Dirs {
+    fn run(&self, key: &str) -> PathBuf {
+        self.runs.join(format!("{key}.mcap"))
+    }
+    fn table(&self, key: &str) -> PathBuf {
+        self.tables.join(key)
+    }
+    fn figure(&self, name: &str) -> PathBuf {
+        self.figures.join(format!("{name}.svg"))
+    }
+}
+
+pub fn run(file: &Path, out: Option<&Path>, dry_run: bool) -> Result<()> {
+    let text =
+        std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
+    let plan = Pipeline::from_toml(&text)
+        .with_context(|| format!("in {}", file.display()))?
+        .plan()?;
+    let out = out
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("results").join(&plan.name));
+    let d = Dirs {
+        runs: out.join("runs"),
+        tables: out.join("tables"),
+        figures: out.join("figures"),
+    };
+    let done_run = |r: &RunItem| d.run(&r.key).exists();
+    let done_analysis = |k: &str| d.table(k).join("DONE").exists();
+    let done_figure = |f: &FigureItem| {
+        std::fs::read_to_string(d.figure(&f.spec.name).with_extension("key"))
+            .is_ok_and(|k| k == f.key)
+    };
+    if dry_run {
+        println!("pipeline {} → {}", plan.name, out.display());
+        for r in &plan.runs {
+            println!(
+                "run       {:<16} {:<28} {}",
+                r.key,
+                r.label,
+                if done_run(r) { "cached" } else { "to do" }
+            );
+        }
+        for a in &plan.analyses {
+            println!(
+                "analysis  {:<16} {:<28} {}",
+                a.key,
+                format!("{} of {}", a.spec.kind, a.run_key),
+                if done_analysis(&a.key) {
+                    "cached"
+                } else {
+                    "to do"
+                }
+            );
+        }
+        for f in &plan.figures {
+            println!(
+                "figure    {:<16} {:<28} {}",
+                f.key,
+                f.spec.name,
+                if done_figure(f) { "cached" } else { "to do" }
+            );
+        }
+        return Ok(());
+    }
+    for p in [&d.runs, &d.tables, &d.figures] {
+        std::fs::create_dir_all(p).with_context(|| format!("cannot create {}", p.display()))?;
+    }
+    let mut wall: BTreeMap<String, f64> = previous_walls(&out.join("manifest.json"));
+    // Runs: as many at once as there are cores, each with an equal share of threads.
+    let todo: Vec<&RunItem> = plan.runs.iter().filter(|r| !done_run(r)).collect();
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let slots = todo.len().clamp(1, cores);
+    let threads = (cores / slots).max(1);
+    let queue = Mutex::new(todo.iter().enumerate().collect::<Vec<_>>());
+    let results: Mutex<Vec<Result<(String, f64)>>> = Mutex::new(Vec::new());
+    let sim = sibling("softjam-sim")?;
+    let total = todo.len();
+    std::thread::scope(|s| {
+        for _ in 0..slots {
+            s.spawn(|| loop {
+                let next = queue.lock().ok().and_then(|mut q| q.pop());
+                let Some((k, r)) = next else { break };
+                println!(
+                    "run {}/{total} {} ({}) started, {threads} threads",
+                    k + 1,
+                    r.label,
+                    r.key
+                );
+                let t0 = Instant::now();
+                let res = one_run(&sim, &d, r, threads)
+                    .map(|()| (r.key.clone(), t0.elapsed().as_secs_f64()));
+                if res.is_ok() {
+                    println!(
+                        "run {}/{total} {} finished in {:.1} s",
+                        k + 1,
+                        r.label,
+                        t0.elapsed().as_secs_f64()
+                    );
+                }
+                if let Ok(mut v) = results.lock() {
+                    v.push(res);
+                }
+            });
+        }
+    });
+    for r in results
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("a run thread panicked"))?
+    {
+        let (k, w) = r?;
+        wall.insert(k, w);
+    }
+    let analyze = sibling("softjam-analyze")?;
+    for a in plan.analyses.iter().filter(|a| !done_analysis(&a.key)) {
+        let t0 = Instant::now();
+        let dir = d.table(&a.key);
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut c = Command::new(&analyze);
+        c.arg(&a.spec.kind)
+            .arg(d.run(&a.run_key))
+            .arg("--out")
+            .arg(&dir)
+            .args(&a.spec.args);
+        exec(
+            c,
+            &format!("softjam-analyze {} of run {}", a.spec.kind, a.run_key),
+        )?;
+        std::fs::write(dir.join("DONE"), &a.key)?;
+        wall.insert(a.key.clone(), t0.elapsed().as_secs_f64());
+        println!(
+            "analysis {} of {} done in {:.1} s",
+            a.spec.kind,
+            a.run_key,
+            t0.elapsed().as_secs_f64()
+        );
+    }
+    for f in plan.figures.iter().filter(|f| !done_figure(f)) {
+        let t0 = Instant::now();
+        draw(&d, f)?;
+        std::fs::write(d.figure(&f.spec.name).with_extension("key"), &f.key)?;
+        wall.insert(f.key.clone(), t0.elapsed().as_secs_f64());
+        println!("figure {} written", d.figure(&f.spec.name).display());
+    }
+    write_manifest(&out.join("manifest.json"), &plan, &d, &wall)?;
+    println!("manifest {}", out.join("manifest.json").display());
+    Ok(())
+}
+
+fn one_run(sim: &Path, d: &Dirs, r: &RunItem, threads: usize) -> Result<()> {
+    let cfg = d.runs.join(format!("{}.toml", r.key));
+    std::fs::write(&cfg, r.config.to_toml())?;
+    let partial = d.runs.join(format!("{}.mcap.partial", r.key));
+    let mut c = Command::new(sim);
+    c.args([
+        "run",
+        "--quiet",
+        "--threads",
+        &threads.to_string(),
+        "--config",
+    ])
+    .arg(&cfg)
+    .arg("--out")
+    .arg(&partial);
+    exec(c, &format!("run {} ({})", r.label, r.key))?;
+    std::fs::rename(&partial, d.run(&r.key))?;
+    Ok(())
+}
+
+fn draw(d: &Dirs, f: &FigureItem) -> Result<()> {
+    let path = d.figure(&f.spec.name);
+    let first = |table: &str| -> Result<PathBuf> {
+        let (_, key) = f
+            .inputs
+            .first()
+            .ok_or_else(|| anyhow::anyhow!("figure {} has no input", f.spec.name))?;
+        Ok(d.table(key).join(format!("{table}.parquet")))
+    };
+    match f.spec.kind.as_str() {
+        "decay" => {
+            let mut series = Vec::new();
+            for (label, key) in &f.inputs {
+                for (_, v) in columns(&d.table(key).join("decay.parquet"), "t", "v_rms", None)? {
+                    series.push((label.clone(), thin(&v, 50.0)));
+                }
+            }
+            lines(&path, "v_rms(t)", "t", "v_rms", &series, true, true)?;
+        }
+        "speeds" => {
+            let s = columns(&first("speeds")?, "log10_v_minus_mode", "pdf", Some("t"))?;
+            let s: Vec<_> = s
+                .into_iter()
+                .map(|(t, v)| (format!("t = {t}"), v))
+                .collect();
+            lines(
+                &path,
+                "log-speed distributions, shifted to the mode",
+                "log10 |v| - mode",
+                "pdf",
+                &s,
+                false,
+                true,
+            )?;
+        }
+        "l_star" => {
+            let mut series = Vec::new();
+            for (label, key) in &f.inputs {
+                for (_, v) in columns(
+                    &d.table(key).join("l_star.parquet"),
+                    "t",
+                    "l_star_chi_v",
+                    None,
+                )? {
+                    series.push((label.clone(), v));
+                }
+            }
+            lines(&path, "l*(t) of chi_v", "t", "l*", &series, true, true)?;
+        }
+        _ => {
+            let s = columns(&first("msd")?, "dt", "msd", Some("t_w"))?;
+            let s: Vec<_> = s
+                .into_iter()
+                .map(|(t, v)| (format!("t_w = {t}"), v))
+                .collect();
+            lines(&path, "aging MSD", "dt", "<dr^2>", &s, true, true)?;
+        }
+    }
+    Ok(())
+}
+
+fn previous_walls(p: &Path) -> BTreeMap<String, f64> {
+    let Ok(text) = std::fs::read_to_string(p) else {
+        return BTreeMap::new();
+    };
+    let Ok(v) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return BTreeMap::new();
+    };
+    v["artefacts"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|x| Some((x["key"].as_str()?.to_string(), x["wall_s"].as_f64()?)))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn write_manifest(p: &Path, plan: &Plan, d: &Dirs, wall: &BTreeMap<String, f64>) -> Result<()> {
+    let arts: Vec<serde_json::Value> = plan
+        .artefacts()
+        .into_iter()
+        .map(|a| {
+            let path = if a.kind == "run" {
+                d.run(&a.key)
+            } else if a.kind.starts_with("analysis") {
+                d.table(&a.key)
+            } else {
+                d.figure(&a.name)
+            };
+            serde_json::json!({
+                "kind": a.kind, "name": a.name, "key": a.key, "inputs": a.inputs,
+                "path": path.display().to_string(), "softjam_version": crate::recording::VERSION,
+                "wall_s": wall.get(&a.key).copied(),
+            })
+        })
+        .collect();
+    let m =
+        serde_json::json!({ "pipeline": plan.name, "labels": plan.labels(), "artefacts": arts });
+    std::fs::write(p, serde_json::to_string_pretty(&m)?)?;
+    Ok(())
+}

@@ -1,0 +1,366 @@
+//! Pipeline file → validated plan with cache keys.
+
+use serde::{Deserialize, Serialize};
+use softjam_sim::RunConfig;
+use std::collections::BTreeMap;
+
+pub const PIPELINE_VERSION: u32 = 1;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error("pipeline file is not valid TOML or has an unknown key: {0}")]
+    Toml(String),
+    #[error("invalid `{field}` = {value}: {allowed}")]
+    Invalid {
+        field: String,
+        value: String,
+        allowed: String,
+    },
+    #[error("run {key} ({what}): {source}")]
+    Run {
+        key: String,
+        what: String,
+        source: softjam_sim::ConfigError,
+    },
+}
+
+fn invalid(
+    field: impl Into<String>,
+    value: impl std::fmt::Display,
+    allowed: impl Into<String>,
+) -> PipelineError {
+    PipelineError::Invalid {
+        field: field.into(),
+        value: value.to_string(),
+        allowed: allowed.into(),
+    }
+}
+
+/// Lists of values to sweep over; the runs are their Cartesian product.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sweep {
+    pub phi: Vec<f64>,
+    pub dim: Vec<u32>,
+    pub n: Vec<u64>,
+    pub seed: Vec<u64>,
+    pub a: Vec<f64>,
+}
+
+pub const ANALYSES: [&str; 7] = [
+    "decay",
+    "speeds",
+    "fields",
+    "correlate",
+    "msd",
+    "intermittency",
+    "displacements",
+];
+pub const FIGURES: [&str; 4] = ["decay", "speeds", "l_star", "msd"];
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalysisSpec {
+    /// A `softjam-analyze` subcommand.
+    pub kind: String,
+    /// Its flags, e.g. `["--fit-min", "10"]`.
+    #[serde(default)]
+    pub args: Vec<String>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FigureSpec {
+    /// File name (without extension) of the figure.
+    pub name: String,
+    /// What it plots: `decay` (v_rms against t, one curve per run), `speeds`, `l_star`, `msd`.
+    pub kind: String,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pipeline {
+    pub version: u32,
+    pub name: String,
+    /// The base run configuration (the keys of a run file).
+    pub run: RunConfig,
+    #[serde(default)]
+    pub sweep: Sweep,
+    #[serde(default)]
+    pub analysis: Vec<AnalysisSpec>,
+    #[serde(default)]
+    pub figure: Vec<FigureSpec>,
+}
+
+/// One thing the pipeline makes, with the key that decides whether it must be remade.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Artefact {
+    pub kind: String,
+    pub name: String,
+    pub key: String,
+    pub inputs: Vec<String>,
+}
+
+#[derive(Clone, Debug)]
+pub struct RunItem {
+    pub key: String,
+    pub label: String,
+    pub config: RunConfig,
+}
+
+#[derive(Clone, Debug)]
+pub struct AnalysisItem {
+    pub key: String,
+    pub run_key: String,
+    pub spec: AnalysisSpec,
+}
+
+#[derive(Clone, Debug)]
+pub struct FigureItem {
+    pub key: String,
+    pub spec: FigureSpec,
+    /// (run label, analysis key) of every table it reads.
+    pub inputs: Vec<(String, String)>,
+}
+
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub name: String,
+    pub runs: Vec<RunItem>,
+    pub analyses: Vec<AnalysisItem>,
+    pub figures: Vec<FigureItem>,
+}
+
+fn hash(parts: &[&str]) -> String {
+    let mut h = blake3::Hasher::new();
+    for p in parts {
+        h.update(p.as_bytes());
+        h.update(&[0]);
+    }
+    h.finalize().to_hex()[..16].to_string()
+}
+
+/// The analysis a figure reads.
+fn figure_source(kind: &str) -> &'static str {
+    match kind {
+        "decay" => "decay",
+        "speeds" => "speeds",
+        "l_star" => "correlate",
+        _ => "msd",
+    }
+}
+
+impl Pipeline {
+    pub fn from_toml(text: &str) -> Result<Self, PipelineError> {
+        toml::from_str(text).map_err(|e| PipelineError::Toml(e.to_string()))
+    }
+
+    pub fn plan(&self) -> Result<Plan, PipelineError> {
+        if self.version != PIPELINE_VERSION {
+            return Err(invalid(
+                "version",
+                self.version,
+                format!("this softjam reads pipeline version {PIPELINE_VERSION}"),
+            ));
+        }
+        let mut configs = vec![(String::new(), self.run.clone())];
+        macro_rules! expand {
+            ($field:ident) => {
+                if !self.sweep.$field.is_empty() {
+                    configs = configs
+                        .into_iter()
+                        .flat_map(|(label, c)| {
+                            self.sweep.$field.iter().map(move |v| {
+                                let mut c = c.clone();
+                                c.$field = v.clone();
+                                (
+                                    format!(
+                                        "{label}{}{}={}",
+                                        if label.is_empty() { "" } else { "," },
+                                        stringify!($field),
+                                        v
+                                    ),
+                                    c,
+                                )
+                            })
+                        })
+                        .collect();
+                }
+            };
+        }
+        expand!(dim);
+        expand!(n);
+        expand!(phi);
+        expand!(a);
+        expand!(seed);
+        let mut runs = Vec::new();
+        for (label, c) in configs {
+            let toml = c.to_toml();
+            let key = hash(&["run", &toml, &softjam_schema::FORMAT_VERSION.to_string()]);
+            let label = if label.is_empty() {
+                "base".to_string()
+            } else {
+                label
+            };
+            c.clone().validate().map_err(|source| PipelineError::Run {
+                key: key.clone(),
+                what: label.clone(),
+                source,
+            })?;
+            runs.push(RunItem {
+                key,
+                label,
+                config: c,
+            });
+        }
+        let mut analyses = Vec::new();
+        for a in &self.analysis {
+            if !ANALYSES.contains(&a.kind.as_str()) {
+                return Err(invalid(
+                    "analysis.kind",
+                    &a.kind,
+                    format!("one of {ANALYSES:?}"),
+                ));
+            }
+            for r in &runs {
+                let key = hash(&["analysis", &r.key, &a.kind, &a.args.join("\u{1f}")]);
+                analyses.push(AnalysisItem {
+                    key,
+                    run_key: r.key.clone(),
+                    spec: a.clone(),
+                });
+            }
+        }
+        let mut figures = Vec::new();
+        for f in &self.figure {
+            if !FIGURES.contains(&f.kind.as_str()) {
+                return Err(invalid(
+                    "figure.kind",
+                    &f.kind,
+                    format!("one of {FIGURES:?}"),
+                ));
+            }
+            let src = figure_source(&f.kind);
+            let mut inputs = Vec::new();
+            for r in &runs {
+                let a = analyses
+                    .iter()
+                    .find(|a| a.run_key == r.key && a.spec.kind == src)
+                    .ok_or_else(|| {
+                        invalid(
+                            "figure.kind",
+                            &f.kind,
+                            format!("needs an analysis of kind `{src}` in the pipeline"),
+                        )
+                    })?;
+                inputs.push((r.label.clone(), a.key.clone()));
+            }
+            let ins: Vec<&str> = inputs.iter().map(|i| i.1.as_str()).collect();
+            let key = hash(&[&["figure", &f.name, &f.kind], ins.as_slice()].concat());
+            figures.push(FigureItem {
+                key,
+                spec: f.clone(),
+                inputs,
+            });
+        }
+        Ok(Plan {
+            name: self.name.clone(),
+            runs,
+            analyses,
+            figures,
+        })
+    }
+}
+
+impl Plan {
+    /// Every artefact with its key and inputs, for the manifest and `--dry-run`.
+    pub fn artefacts(&self) -> Vec<Artefact> {
+        let mut v: Vec<Artefact> = self
+            .runs
+            .iter()
+            .map(|r| Artefact {
+                kind: "run".into(),
+                name: r.label.clone(),
+                key: r.key.clone(),
+                inputs: vec![],
+            })
+            .collect();
+        v.extend(self.analyses.iter().map(|a| Artefact {
+            kind: format!("analysis:{}", a.spec.kind),
+            name: a.spec.kind.clone(),
+            key: a.key.clone(),
+            inputs: vec![a.run_key.clone()],
+        }));
+        v.extend(self.figures.iter().map(|f| Artefact {
+            kind: format!("figure:{}", f.spec.kind),
+            name: f.spec.name.clone(),
+            key: f.key.clone(),
+            inputs: f.inputs.iter().map(|i| i.1.clone()).collect(),
+        }));
+        v
+    }
+
+    pub fn labels(&self) -> BTreeMap<String, String> {
+        self.runs
+            .iter()
+            .map(|r| (r.key.clone(), r.label.clone()))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const P: &str = "version = 1\nname = \"t\"\n[run]\nn = 64\n[sweep]\nphi = [0.85, 0.9]\nseed = [1, 2]\n[[analysis]]\nkind = \"decay\"\n[[figure]]\nname = \"f\"\nkind = \"decay\"\n";
+
+    #[test]
+    fn sweeps_expand_and_keys_follow_inputs() {
+        let p = Pipeline::from_toml(P)
+            .expect("parses")
+            .plan()
+            .expect("valid");
+        assert_eq!(p.runs.len(), 4);
+        assert_eq!(p.analyses.len(), 4);
+        assert_eq!(p.figures.len(), 1);
+        // Editing the figure changes only the figure key; editing the analysis changes the
+        // analysis and figure keys but no run key.
+        let f2 = Pipeline::from_toml(&P.replace("name = \"f\"", "name = \"g\""))
+            .expect("parses")
+            .plan()
+            .expect("valid");
+        assert_eq!(p.runs[0].key, f2.runs[0].key);
+        assert_eq!(p.analyses[0].key, f2.analyses[0].key);
+        assert_ne!(p.figures[0].key, f2.figures[0].key);
+        let a2 = Pipeline::from_toml(&P.replace(
+            "kind = \"decay\"\n[[figure]]",
+            "kind = \"decay\"\nargs = [\"--fit-min\", \"5\"]\n[[figure]]",
+        ))
+        .expect("parses")
+        .plan()
+        .expect("valid");
+        assert_eq!(p.runs[0].key, a2.runs[0].key);
+        assert_ne!(p.analyses[0].key, a2.analyses[0].key);
+        assert_ne!(p.figures[0].key, a2.figures[0].key);
+    }
+
+    #[test]
+    fn bad_pipelines_name_the_field() {
+        assert!(
+            Pipeline::from_toml("version = 1\nname = \"x\"\n[run]\nn = 64\nbogus = 1\n").is_err()
+        );
+        let e = Pipeline::from_toml(&P.replace(
+            "kind = \"decay\"\n[[figure]]",
+            "kind = \"nope\"\n[[figure]]",
+        ))
+        .expect("parses")
+        .plan()
+        .expect_err("bad kind");
+        assert!(e.to_string().contains("analysis.kind"), "{e}");
+        let e = Pipeline::from_toml(&P.replace("n = 64", "n = 63"))
+            .expect("parses")
+            .plan()
+            .expect_err("odd n");
+        assert!(e.to_string().contains("`n` = 63"), "{e}");
+    }
+}
