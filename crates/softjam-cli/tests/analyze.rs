@@ -51,6 +51,18 @@ fn read(p: &Path) -> DataFrame {
     ParquetReader::new(f).finish().expect("parquet reads")
 }
 
+/// The key-value metadata of a Parquet file.
+fn metadata(p: &Path) -> Vec<(String, Option<String>)> {
+    let mut r = ParquetReader::new(std::fs::File::open(p).expect("open"));
+    let md = r
+        .get_metadata()
+        .expect("metadata")
+        .key_value_metadata()
+        .clone()
+        .unwrap_or_default();
+    md.into_iter().map(|kv| (kv.key, kv.value)).collect()
+}
+
 fn s(p: &Path) -> &str {
     p.to_str().expect("utf8")
 }
@@ -88,14 +100,10 @@ fn all_writes_every_table_with_provenance() {
     let chi: i64 = (0..ca.len()).filter_map(|k| ca.get(k)).map(i64::from).sum();
     assert_eq!(chi, 205 * frames as i64);
     // Provenance in the Parquet key-value metadata.
-    let mut r = ParquetReader::new(std::fs::File::open(out.join("fields.parquet")).expect("open"));
-    let md = r
-        .get_metadata()
-        .expect("metadata")
-        .key_value_metadata()
-        .clone()
-        .unwrap_or_default();
-    let keys: Vec<String> = md.iter().map(|kv| kv.key.clone()).collect();
+    let keys: Vec<String> = metadata(&out.join("fields.parquet"))
+        .into_iter()
+        .map(|kv| kv.0)
+        .collect();
     for k in [
         "softjam_version",
         "input_messages_blake3",
@@ -147,16 +155,11 @@ fn errors_say_what_is_wrong() {
     let out = dir().join("cut-out");
     let o = analyze(&["speeds", s(&cut), "--allow-truncated", "--out", s(&out)]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let mut r = ParquetReader::new(std::fs::File::open(out.join("speeds.parquet")).expect("open"));
-    let md = r
-        .get_metadata()
-        .expect("metadata")
-        .key_value_metadata()
-        .clone()
-        .unwrap_or_default();
-    assert!(md
-        .iter()
-        .any(|kv| kv.key == "input_truncated" && kv.value.as_deref() == Some("true")));
+    let md = metadata(&out.join("speeds.parquet"));
+    assert!(
+        md.contains(&("input_truncated".to_string(), Some("true".to_string()))),
+        "{md:?}"
+    );
 }
 
 #[test]

@@ -107,16 +107,25 @@ fn start_and_stop(cfg: &Path, out: &Path, signal: &str) -> bool {
     true
 }
 
+/// An uninterrupted recording and the same run stopped by `signal`; None when the run ended
+/// before the signal came (then there is nothing to test).
+fn uninterrupted_and_stopped(name: &str, signal: &str) -> Option<(PathBuf, PathBuf)> {
+    let a = tmp(&format!("{name}-a.mcap"));
+    let cfg = config(&tmp(name));
+    full_run(&cfg, &a);
+    let b = tmp(&format!("{name}-b.mcap"));
+    if !start_and_stop(&cfg, &b, signal) {
+        eprintln!("the run ended before {signal}; nothing interrupted");
+        return None;
+    }
+    Some((a, b))
+}
+
 #[test]
 fn sigterm_checkpoints_finishes_and_resumes_bit_for_bit() {
-    let a = tmp("term-a.mcap");
-    let cfg = config(&tmp("term"));
-    full_run(&cfg, &a);
-    let b = tmp("term-b.mcap");
-    if !start_and_stop(&cfg, &b, "-TERM") {
-        eprintln!("the run ended before SIGTERM; nothing interrupted");
+    let Some((a, b)) = uninterrupted_and_stopped("term", "-TERM") else {
         return;
-    }
+    };
     let r = Replay::open(&b).expect("open");
     assert!(r.is_finished(), "SIGTERM leaves a finished file");
     assert!(
@@ -146,14 +155,9 @@ fn sigterm_checkpoints_finishes_and_resumes_bit_for_bit() {
 
 #[test]
 fn sigkill_leaves_a_readable_prefix_that_resumes_bit_for_bit() {
-    let a = tmp("kill-a.mcap");
-    let cfg = config(&tmp("kill"));
-    full_run(&cfg, &a);
-    let b = tmp("kill-b.mcap");
-    if !start_and_stop(&cfg, &b, "-KILL") {
-        eprintln!("the run ended before SIGKILL; nothing interrupted");
+    let Some((a, b)) = uninterrupted_and_stopped("kill", "-KILL") else {
         return;
-    }
+    };
     let r = Replay::open(&b).expect("the first chunk holds the header");
     assert!(!r.is_finished());
     let (rows, why) = r.diagnostics(true).expect("prefix");
