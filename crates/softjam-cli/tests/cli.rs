@@ -172,3 +172,49 @@ fn help_lists_the_overrides() {
         assert!(s.contains(flag), "missing {flag}");
     }
 }
+
+#[test]
+fn a_configuration_from_a_parquet_table_relaxes() {
+    use polars::prelude::*;
+    let d = tmp("parquet");
+    let init = d.join("init.parquet");
+    let mut df = df!("x" => [5.0, 6.2, 5.5], "y" => [5.0, 5.0, 6.1], "radius" => [1.0, 0.7, 1.2])
+        .expect("frame");
+    ParquetWriter::new(std::fs::File::create(&init).expect("create"))
+        .finish(&mut df)
+        .expect("write");
+    let out = d.join("run.csv");
+    let o = bin()
+        .args(["run", "--box", "12", "--t-end", "20", "--quiet", "--init"])
+        .arg(&init)
+        .arg("--csv")
+        .arg(&out)
+        .output()
+        .expect("runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&out).expect("diagnostics");
+    let first = text.lines().nth(1).expect("row");
+    assert!(
+        first
+            .split(',')
+            .nth(3)
+            .and_then(|v| v.parse::<f64>().ok())
+            .is_some_and(|e| e > 0.01),
+        "{first}"
+    );
+    let bad = d.join("bad.parquet");
+    let mut df = df!("x" => [1.0, 2.0], "y" => [1.0, 2.0]).expect("frame");
+    ParquetWriter::new(std::fs::File::create(&bad).expect("create"))
+        .finish(&mut df)
+        .expect("write");
+    let o = bin()
+        .args(["run", "--quiet", "--init"])
+        .arg(&bad)
+        .output()
+        .expect("runs");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("no column `radius`"),
+        "{e}"
+    );
+}

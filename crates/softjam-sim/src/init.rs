@@ -97,8 +97,86 @@ pub fn uniform_positions<const D: usize>(n: usize, l: f64, seed: u64) -> Vec<Vec
         .collect()
 }
 
-/// A CSV table with a header naming x, y[, z] and radius (other columns are ignored).
+/// A table with columns x, y[, z] and radius (other columns are ignored): Parquet when the
+/// file name ends in `.parquet` (with the `parquet` feature), CSV otherwise.
 pub fn read_table<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
+    if path.extension().is_some_and(|e| e == "parquet") {
+        return read_parquet::<D>(path);
+    }
+    read_csv::<D>(path)
+}
+
+#[cfg(feature = "parquet")]
+fn read_parquet<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
+    use polars::prelude::*;
+    let fail = |reason: String| ConfigError::InitFile {
+        path: path.display().to_string(),
+        reason,
+    };
+    let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+    let df = ParquetReader::new(file)
+        .finish()
+        .map_err(|e| fail(e.to_string()))?;
+    let column = |name: &str| -> Result<Vec<f64>, ConfigError> {
+        let c = df.column(name).map_err(|_| {
+            fail(format!(
+                "no column `{name}` (found: {})",
+                df.get_column_names()
+                    .iter()
+                    .map(|s| s.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            ))
+        })?;
+        let c = c
+            .cast(&DataType::Float64)
+            .map_err(|e| fail(format!("column `{name}`: {e}")))?;
+        let ca = c
+            .f64()
+            .map_err(|e| fail(format!("column `{name}`: {e}")))?
+            .clone();
+        (0..ca.len())
+            .map(|k| match ca.get(k) {
+                Some(v) if v.is_finite() => Ok(v),
+                other => Err(fail(format!(
+                    "row {k}: `{name}` = {other:?} is not a finite number"
+                ))),
+            })
+            .collect()
+    };
+    let axes = ["x", "y", "z"];
+    let cols: Vec<Vec<f64>> = (0..D).map(|k| column(axes[k])).collect::<Result<_, _>>()?;
+    let radii = column("radius")?;
+    if let Some((k, r)) = radii.iter().enumerate().find(|(_, r)| **r <= 0.0) {
+        return Err(fail(format!("row {k}: `radius` = {r} must be positive")));
+    }
+    if radii.len() < 2 {
+        return Err(fail(format!(
+            "needs at least 2 particles, found {}",
+            radii.len()
+        )));
+    }
+    let pos = (0..radii.len())
+        .map(|i| {
+            let mut x = [0.0; D];
+            for k in 0..D {
+                x[k] = cols[k][i];
+            }
+            x
+        })
+        .collect();
+    Ok((pos, radii))
+}
+
+#[cfg(not(feature = "parquet"))]
+fn read_parquet<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
+    Err(ConfigError::InitFile {
+        path: path.display().to_string(),
+        reason: "this build reads CSV only (softjam-sim's `parquet` feature is off)".into(),
+    })
+}
+
+fn read_csv<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
     let fail = |reason: String| ConfigError::InitFile {
         path: path.display().to_string(),
         reason,
