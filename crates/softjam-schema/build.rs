@@ -24,5 +24,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = PathBuf::from(std::env::var("OUT_DIR")?);
     std::fs::write(out.join("softjam_v1.fds.bin"), fds.encode_to_vec())?;
     prost_build::Config::new().compile_fds(fds)?;
+    // Foxglove's PointCloud, for an optional channel that other viewers show as points.
+    for f in std::fs::read_dir(root.join("foxglove"))? {
+        println!("cargo:rerun-if-changed={}", f?.path().display());
+    }
+    let fox = protox::compile(["foxglove/PointCloud.proto"], [&root])?;
+    std::fs::write(out.join("foxglove_pointcloud.fds.bin"), fox.encode_to_vec())?;
+    prost_build::Config::new().compile_fds(fox)?;
     Ok(())
 }

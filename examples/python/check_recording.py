@@ -70,6 +70,17 @@ def main(mcap_path, csv_path, expected_path):
         ids = list(s.ids)
         assert ids == sorted(ids) and set(header.tracer_ids) <= set(ids)
         assert len(s.positions) == len(ids) * header.dim == len(s.velocities)
+    # The optional foxglove.PointCloud channel: one per frame, x, y, z, radius as f32.
+    clouds = [(msg_, m) for msg_, m in by_topic.get("/particles", [])]
+    assert len(clouds) == len(frames), (len(clouds), len(frames))
+    for (message, pc), f in zip(clouds, frames):
+        assert pc.point_stride == 16 and [fl.name for fl in pc.fields] == ["x", "y", "z", "radius"]
+        pts = np.frombuffer(pc.data, dtype="<f4").reshape(-1, 4)
+        x, _, _ = frame_arrays(f)
+        assert pts.shape[0] == header.n
+        assert np.allclose(pts[:, :header.dim], x, rtol=1e-6, atol=1e-4)
+        assert np.allclose(pts[:, 3], np.asarray(header.radii), rtol=1e-6)
+        assert abs(pc.timestamp.seconds + pc.timestamp.nanos * 1e-9 - f.t) < 1e-6
     print(f"python mcap reader: {sum(len(v) for v in by_topic.values())} messages on "
           f"{sorted(by_topic)} decoded and checked")
 

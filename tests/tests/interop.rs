@@ -13,7 +13,7 @@ fn python_mcap_reads_every_topic() {
     };
     let dir = temp_dir("interop");
     let cfg = dir.join("run.toml");
-    std::fs::write(&cfg, "version = 1\nn = 1024\nt_end = 30.0\n[frames]\nper_decade = 3\n[record]\ncheckpoint_every_steps = 100\n[record.tracers]\ncount = 4\nevery = 20\n").expect("config");
+    std::fs::write(&cfg, "version = 1\nn = 1024\nt_end = 30.0\n[frames]\nper_decade = 3\n[record]\ncheckpoint_every_steps = 100\npoint_cloud = true\n[record.tracers]\ncount = 4\nevery = 20\n").expect("config");
     let (mcap, csv) = (dir.join("run.mcap"), dir.join("run.csv"));
     let o = Command::new(binary("softjam-sim"))
         .args(["run", "--quiet", "--config"])

@@ -75,6 +75,7 @@ pub fn record_options(c: &RunConfig) -> Result<RecordOptions> {
         flush_every: Duration::from_secs_f64(c.record.flush_seconds),
         f32_velocities: c.record.velocities == "f32",
         energies: c.record.energies,
+        point_cloud: c.record.point_cloud,
         frames_in_flight: 2,
     })
 }

@@ -48,6 +48,8 @@ pub struct RecordOptions {
     pub f32_velocities: bool,
     /// Per-particle energies V_i in frames, computed on the recorder thread.
     pub energies: bool,
+    /// Also write every frame as a `foxglove.PointCloud` on `/particles`, for other viewers.
+    pub point_cloud: bool,
     /// Frames queued for the writer thread at most; the simulation waits beyond.
     pub frames_in_flight: usize,
 }
@@ -60,6 +62,7 @@ impl Default for RecordOptions {
             flush_every: Duration::from_secs(2),
             f32_velocities: false,
             energies: false,
+            point_cloud: false,
             frames_in_flight: 2,
         }
     }
@@ -151,6 +154,19 @@ impl<const D: usize> Recorder<D> {
                 .add_channel(sid, topic, "protobuf", &BTreeMap::new())
                 .map_err(mcap_err)?;
             channels.insert(topic.to_string(), cid);
+        }
+        if opts.point_cloud {
+            let sid = w
+                .add_schema(
+                    names::POINT_CLOUD,
+                    "protobuf",
+                    softjam_schema::FOXGLOVE_POINTCLOUD_FDS,
+                )
+                .map_err(mcap_err)?;
+            let cid = w
+                .add_channel(sid, topics::PARTICLES, "protobuf", &BTreeMap::new())
+                .map_err(mcap_err)?;
+            channels.insert(topics::PARTICLES.to_string(), cid);
         }
         w.write_metadata(&Metadata {
             name: topics::HEADER_METADATA.into(),
@@ -412,6 +428,21 @@ impl Thread {
                 sum.busy_s += busy.elapsed().as_secs_f64();
                 sum.messages += 1;
                 sum.message_bytes += buf.len() as u64;
+                if let (Job::Frame(f), Some(&pc)) = (&job, self.channels.get(topics::PARTICLES)) {
+                    buf.clear();
+                    convert::frame_to_point_cloud(f)
+                        .encode(&mut buf)
+                        .map_err(|e| RecordError::Stopped(e.to_string()))?;
+                    let hdr = MessageHeader {
+                        channel_id: pc,
+                        sequence: seq,
+                        log_time: t,
+                        publish_time: t,
+                    };
+                    w.write_to_known_channel(&hdr, &buf).map_err(mcap_err)?;
+                    sum.messages += 1;
+                    sum.message_bytes += buf.len() as u64;
+                }
                 if let Job::Frame(_) = job {
                     sum.frames += 1;
                     let (lock, cv) = &*self.frames;

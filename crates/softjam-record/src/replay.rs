@@ -192,10 +192,19 @@ impl Replay {
 
     /// Messages of one topic, decoded straight from the mapped (or decompressed) bytes, without
     /// copying other topics' messages; the last item is an error if the file is cut short.
-    pub fn topic<'a, T: Message + Default + 'a>(&'a self, topic: &'a str) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
+    pub fn topic<'a, T: Message + Default + 'a>(
+        &'a self,
+        topic: &'a str,
+    ) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
         let p = self.path.display().to_string();
-        let mut stream = mcap::read::RawMessageStream::new_with_options(&self.map, mcap::read::Options::IgnoreEndMagic.into())
-            .map_err(|e| ReplayError::NotMcap { path: p.clone(), reason: e.to_string() })?;
+        let mut stream = mcap::read::RawMessageStream::new_with_options(
+            &self.map,
+            mcap::read::Options::IgnoreEndMagic.into(),
+        )
+        .map_err(|e| ReplayError::NotMcap {
+            path: p.clone(),
+            reason: e.to_string(),
+        })?;
         let mut wanted: std::collections::HashMap<u16, bool> = Default::default();
         let (mut done, mut count, mut last_t) = (false, 0u64, f64::NAN);
         Ok(std::iter::from_fn(move || loop {
@@ -206,15 +215,25 @@ impl Replay {
                 None => return None,
                 Some(Err(e)) => {
                     done = true;
-                    return Some(Err(ReplayError::Truncated { path: p.clone(), messages: count, last_t, reason: e.to_string() }));
+                    return Some(Err(ReplayError::Truncated {
+                        path: p.clone(),
+                        messages: count,
+                        last_t,
+                        reason: e.to_string(),
+                    }));
                 }
                 Some(Ok(m)) => {
                     count += 1;
                     last_t = m.header.log_time as f64 * 1e-9;
                     let id = m.header.channel_id;
-                    let hit = *wanted.entry(id).or_insert_with(|| stream.get_channel(id).is_some_and(|c| c.topic == topic));
+                    let hit = *wanted.entry(id).or_insert_with(|| {
+                        stream.get_channel(id).is_some_and(|c| c.topic == topic)
+                    });
                     if hit {
-                        return Some(T::decode(&*m.data).map_err(|e| self.decode_err(topic, m.header.log_time, e)));
+                        return Some(
+                            T::decode(&*m.data)
+                                .map_err(|e| self.decode_err(topic, m.header.log_time, e)),
+                        );
                     }
                 }
             }

@@ -207,6 +207,56 @@ pub fn tracers_from_wire<const D: usize>(
     })
 }
 
+/// A frame as a `foxglove.PointCloud`: x, y, z (0 in d = 2) and radius as little-endian f32,
+/// 16 bytes per particle, in the frame of reference "box"; timestamp = simulated time.
+pub fn frame_to_point_cloud<const D: usize>(f: &Frame<D>) -> crate::foxglove::PointCloud {
+    use crate::foxglove::{
+        packed_element_field::NumericType, PackedElementField, Pose, Quaternion, Vector3,
+    };
+    let mut data = Vec::with_capacity(16 * f.len());
+    for (x, r) in f.positions.iter().zip(&f.radii) {
+        for k in 0..3 {
+            let c = if k < D { x[k] } else { 0.0 };
+            data.extend_from_slice(&(c as f32).to_le_bytes());
+        }
+        data.extend_from_slice(&(*r as f32).to_le_bytes());
+    }
+    let field = |name: &str, offset: u32| PackedElementField {
+        name: name.into(),
+        offset,
+        r#type: NumericType::Float32 as i32,
+    };
+    let secs = f.t.floor();
+    crate::foxglove::PointCloud {
+        timestamp: Some(prost_types::Timestamp {
+            seconds: secs as i64,
+            nanos: ((f.t - secs) * 1e9).round().min(999_999_999.0) as i32,
+        }),
+        frame_id: "box".into(),
+        pose: Some(Pose {
+            position: Some(Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+            }),
+            orientation: Some(Quaternion {
+                x: 0.0,
+                y: 0.0,
+                z: 0.0,
+                w: 1.0,
+            }),
+        }),
+        point_stride: 16,
+        fields: vec![
+            field("x", 0),
+            field("y", 4),
+            field("z", 8),
+            field("radius", 12),
+        ],
+        data,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -193,6 +193,8 @@ pub struct RecordConfig {
     pub checkpoint_every_steps: u64,
     /// Per-particle energies V_i in every frame.
     pub energies: bool,
+    /// Frames also as `foxglove.PointCloud` on `/particles` (for Foxglove and `rerun`).
+    pub point_cloud: bool,
     pub tracers: TracerConfig,
 }
 
@@ -206,6 +208,7 @@ impl Default for RecordConfig {
             velocities: "f64".into(),
             checkpoint_every_steps: 10_000,
             energies: false,
+            point_cloud: false,
             tracers: TracerConfig::default(),
         }
     }
