@@ -405,23 +405,6 @@ impl<const D: usize> VerletList<D> {
             }
         }
     }
-
-    /// Largest squared displacement since the last build.
-    pub fn max_displacement2(&self, pos: &[Vector<D>], bx: &PeriodicBox<D>) -> f64 {
-        pos.par_iter()
-            .zip(self.x_build.par_iter())
-            .map(|(a, b)| {
-                let d = bx.delta(a, b);
-                crate::dot(&d, &d)
-            })
-            .reduce(|| 0.0, f64::max)
-    }
-
-    /// True when some particle moved more than half the skin since the last build.
-    pub fn is_stale(&self, pos: &[Vector<D>], bx: &PeriodicBox<D>) -> bool {
-        self.x_build.len() != pos.len()
-            || self.max_displacement2(pos, bx) > 0.25 * self.skin * self.skin
-    }
 }
 
 /// All pairs j ≠ i with r² < cut2(i, j) by brute force, each row sorted: the reference for tests.

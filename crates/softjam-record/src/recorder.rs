@@ -378,30 +378,26 @@ impl Thread {
                 buf.clear();
                 let (topic, t, seq) = match &job {
                     Job::Diagnostics(d) => {
-                        convert::diagnostics_to_wire(d)
-                            .encode(&mut buf)
-                            .map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        encode(&convert::diagnostics_to_wire(d), &mut buf)?;
                         (topics::DIAGNOSTICS, log_time(d.t), d.step as u32)
                     }
                     Job::Frame(f) => {
-                        convert::frame_to_wire(
-                            f,
-                            self.opts.f32_velocities,
-                            energies_of(f, self.opts.energies).as_deref(),
-                        )
-                        .encode(&mut buf)
-                        .map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        encode(
+                            &convert::frame_to_wire(
+                                f,
+                                self.opts.f32_velocities,
+                                energies_of(f, self.opts.energies).as_deref(),
+                            ),
+                            &mut buf,
+                        )?;
                         (topics::FRAMES, log_time(f.t), f.step as u32)
                     }
                     Job::Checkpoint(c) => {
-                        convert::checkpoint_to_wire(c)
-                            .encode(&mut buf)
-                            .map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        encode(&convert::checkpoint_to_wire(c), &mut buf)?;
                         (topics::CHECKPOINTS, log_time(c.t), c.step as u32)
                     }
                     Job::Tracers(s) => {
-                        s.encode(&mut buf)
-                            .map_err(|e| RecordError::Stopped(e.to_string()))?;
+                        encode(s, &mut buf)?;
                         (topics::TRACERS, log_time(s.t), s.step as u32)
                     }
                     Job::Raw {
@@ -430,9 +426,7 @@ impl Thread {
                 sum.message_bytes += buf.len() as u64;
                 if let (Job::Frame(f), Some(&pc)) = (&job, self.channels.get(topics::PARTICLES)) {
                     buf.clear();
-                    convert::frame_to_point_cloud(f)
-                        .encode(&mut buf)
-                        .map_err(|e| RecordError::Stopped(e.to_string()))?;
+                    encode(&convert::frame_to_point_cloud(f), &mut buf)?;
                     let hdr = MessageHeader {
                         channel_id: pc,
                         sequence: seq,
@@ -486,4 +480,10 @@ fn energies_of<const D: usize>(f: &Frame<D>, wanted: bool) -> Option<Vec<f64>> {
         &list,
         &bx,
     ))
+}
+
+/// Appends the encoding of `m` to `buf`.
+fn encode<M: Message>(m: &M, buf: &mut Vec<u8>) -> Result<(), RecordError> {
+    m.encode(buf)
+        .map_err(|e| RecordError::Stopped(e.to_string()))
 }

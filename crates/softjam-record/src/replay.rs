@@ -7,8 +7,9 @@ use prost::Message;
 use softjam_core::{Checkpoint, Diagnostics, Frame};
 use softjam_schema::{convert, wire, WireError};
 use std::borrow::Cow;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -145,57 +146,18 @@ impl Replay {
         }
     }
 
-    /// Every message in file order; the last item is an error if the file is cut short.
-    pub fn samples(
-        &self,
-    ) -> Result<impl Iterator<Item = Result<Sample, ReplayError>> + '_, ReplayError> {
-        let p = self.path.display().to_string();
-        let mut stream = mcap::MessageStream::new_with_options(
-            &self.map,
-            mcap::read::Options::IgnoreEndMagic.into(),
-        )
-        .map_err(|e| ReplayError::NotMcap {
-            path: p.clone(),
-            reason: e.to_string(),
-        })?;
-        let mut done = false;
-        let mut count = 0u64;
-        let mut last_t = f64::NAN;
-        Ok(std::iter::from_fn(move || {
-            if done {
-                return None;
-            }
-            match stream.next() {
-                Some(Ok(m)) => {
-                    count += 1;
-                    last_t = m.log_time as f64 * 1e-9;
-                    Some(Ok(Sample {
-                        topic: m.channel.topic.clone(),
-                        log_time: m.log_time,
-                        sequence: m.sequence,
-                        data: into_vec(m.data),
-                    }))
-                }
-                Some(Err(e)) => {
-                    done = true;
-                    Some(Err(ReplayError::Truncated {
-                        path: p.clone(),
-                        messages: count,
-                        last_t,
-                        reason: e.to_string(),
-                    }))
-                }
-                None => None,
-            }
-        }))
-    }
-
-    /// Messages of one topic, decoded straight from the mapped (or decompressed) bytes, without
-    /// copying other topics' messages; the last item is an error if the file is cut short.
-    pub fn topic<'a, T: Message + Default + 'a>(
+    /// Messages of the topics `keep` accepts, in file order, borrowed from the mapped (or
+    /// decompressed) bytes; each channel's topic is looked up once. The last item is a
+    /// [`ReplayError::Truncated`] if the file is cut short.
+    fn raw<'a>(
         &'a self,
-        topic: &'a str,
-    ) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
+        keep: impl Fn(&str) -> bool + 'a,
+    ) -> Result<
+        impl Iterator<
+                Item = Result<(Arc<str>, mcap::records::MessageHeader, Cow<'a, [u8]>), ReplayError>,
+            > + 'a,
+        ReplayError,
+    > {
         let p = self.path.display().to_string();
         let mut stream = mcap::read::RawMessageStream::new_with_options(
             &self.map,
@@ -205,15 +167,14 @@ impl Replay {
             path: p.clone(),
             reason: e.to_string(),
         })?;
-        let mut wanted: std::collections::HashMap<u16, bool> = Default::default();
+        let mut topics: HashMap<u16, Option<Arc<str>>> = HashMap::new();
         let (mut done, mut count, mut last_t) = (false, 0u64, f64::NAN);
         Ok(std::iter::from_fn(move || loop {
             if done {
                 return None;
             }
-            match stream.next() {
-                None => return None,
-                Some(Err(e)) => {
+            match stream.next()? {
+                Err(e) => {
                     done = true;
                     return Some(Err(ReplayError::Truncated {
                         path: p.clone(),
@@ -222,21 +183,50 @@ impl Replay {
                         reason: e.to_string(),
                     }));
                 }
-                Some(Ok(m)) => {
+                Ok(m) => {
                     count += 1;
                     last_t = m.header.log_time as f64 * 1e-9;
                     let id = m.header.channel_id;
-                    let hit = *wanted.entry(id).or_insert_with(|| {
-                        stream.get_channel(id).is_some_and(|c| c.topic == topic)
-                    });
-                    if hit {
-                        return Some(
-                            T::decode(&*m.data)
-                                .map_err(|e| self.decode_err(topic, m.header.log_time, e)),
-                        );
+                    let topic = topics
+                        .entry(id)
+                        .or_insert_with(|| {
+                            stream
+                                .get_channel(id)
+                                .map(|c| Arc::<str>::from(c.topic.as_str()))
+                                .filter(|t| keep(t))
+                        })
+                        .clone();
+                    if let Some(t) = topic {
+                        return Some(Ok((t, m.header, m.data)));
                     }
                 }
             }
+        }))
+    }
+
+    /// Every message in file order; the last item is an error if the file is cut short.
+    pub fn samples(
+        &self,
+    ) -> Result<impl Iterator<Item = Result<Sample, ReplayError>> + '_, ReplayError> {
+        Ok(self.raw(|_| true)?.map(|m| {
+            m.map(|(topic, h, data)| Sample {
+                topic: topic.to_string(),
+                log_time: h.log_time,
+                sequence: h.sequence,
+                data: data.into_owned(),
+            })
+        }))
+    }
+
+    /// Messages of one topic, decoded straight from the mapped (or decompressed) bytes, without
+    /// copying other topics' messages; the last item is an error if the file is cut short.
+    pub fn topic<'a, T: Message + Default + 'a>(
+        &'a self,
+        topic: &'a str,
+    ) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
+        Ok(self.raw(move |t| t == topic)?.map(move |m| {
+            let (_, h, data) = m?;
+            T::decode(&*data).map_err(|e| self.decode_err(topic, h.log_time, e))
         }))
     }
 
@@ -464,8 +454,4 @@ impl Default for Stats {
             truncated: None,
         }
     }
-}
-
-fn into_vec(c: Cow<'_, [u8]>) -> Vec<u8> {
-    c.into_owned()
 }
