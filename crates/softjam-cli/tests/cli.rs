@@ -120,34 +120,38 @@ fn bad_input_names_the_field_and_leaves_nothing() {
     );
 }
 
-#[test]
-fn a_configuration_from_a_file_relaxes() {
-    let d = tmp("file");
-    let init = d.join("init.csv");
-    // Three overlapping particles of any radii in a box given on the command line.
-    std::fs::write(&init, "x,y,radius\n5,5,1.0\n6.2,5,0.7\n5.5,6.1,1.2\n").expect("write");
-    let out = d.join("run.csv");
+/// V per diagnostics row of a run from `init` in a box of side 12 up to `t_end`.
+fn energies_from(init: &Path, dir: &Path, t_end: &str) -> Vec<f64> {
+    let out = dir.join("run.csv");
     let o = bin()
-        .args(["run", "--box", "12", "--t-end", "50", "--quiet", "--init"])
-        .arg(&init)
+        .args(["run", "--box", "12", "--t-end", t_end, "--quiet", "--init"])
+        .arg(init)
         .arg("--csv")
         .arg(&out)
         .output()
         .expect("runs");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let text = std::fs::read_to_string(&out).expect("diagnostics");
-    let energy = |line: &str| {
-        line.split(',')
-            .nth(3)
-            .and_then(|v| v.parse::<f64>().ok())
-            .expect("V column")
-    };
-    let lines: Vec<&str> = text.lines().skip(1).collect();
-    assert!(energy(lines[0]) > 0.01, "starts overlapping");
-    assert!(
-        energy(lines[lines.len() - 1]) < 1e-3 * energy(lines[0]),
-        "relaxes"
-    );
+    text.lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .nth(3)
+                .and_then(|v| v.parse::<f64>().ok())
+                .expect("V column")
+        })
+        .collect()
+}
+
+#[test]
+fn a_configuration_from_a_file_relaxes() {
+    let d = tmp("file");
+    let init = d.join("init.csv");
+    // Three overlapping particles of any radii in a box given on the command line.
+    std::fs::write(&init, "x,y,radius\n5,5,1.0\n6.2,5,0.7\n5.5,6.1,1.2\n").expect("write");
+    let v = energies_from(&init, &d, "50");
+    assert!(v[0] > 0.01, "starts overlapping");
+    assert!(v[v.len() - 1] < 1e-3 * v[0], "relaxes");
 }
 
 #[test]
@@ -183,25 +187,8 @@ fn a_configuration_from_a_parquet_table_relaxes() {
     ParquetWriter::new(std::fs::File::create(&init).expect("create"))
         .finish(&mut df)
         .expect("write");
-    let out = d.join("run.csv");
-    let o = bin()
-        .args(["run", "--box", "12", "--t-end", "20", "--quiet", "--init"])
-        .arg(&init)
-        .arg("--csv")
-        .arg(&out)
-        .output()
-        .expect("runs");
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let text = std::fs::read_to_string(&out).expect("diagnostics");
-    let first = text.lines().nth(1).expect("row");
-    assert!(
-        first
-            .split(',')
-            .nth(3)
-            .and_then(|v| v.parse::<f64>().ok())
-            .is_some_and(|e| e > 0.01),
-        "{first}"
-    );
+    let v = energies_from(&init, &d, "20");
+    assert!(v[0] > 0.01, "starts overlapping");
     let bad = d.join("bad.parquet");
     let mut df = df!("x" => [1.0, 2.0], "y" => [1.0, 2.0]).expect("frame");
     ParquetWriter::new(std::fs::File::create(&bad).expect("create"))

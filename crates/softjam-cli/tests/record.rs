@@ -39,6 +39,16 @@ fn messages(p: &Path) -> Vec<(String, u64, u32, Vec<u8>)> {
         .collect()
 }
 
+/// `softjam-sim resume input [--out out]`.
+fn resume(input: &Path, out: Option<&Path>) -> std::process::Output {
+    let mut c = bin();
+    c.args(["resume", "--quiet"]).arg(input);
+    if let Some(o) = out {
+        c.arg("--out").arg(o);
+    }
+    c.output().expect("resume runs")
+}
+
 fn full_run(cfg: &Path, out: &Path) {
     let o = bin()
         .args(["run", "--quiet", "--config"])
@@ -134,21 +144,11 @@ fn sigterm_checkpoints_finishes_and_resumes_bit_for_bit() {
     );
     drop(r);
     let c = tmp("term-c.mcap");
-    let o = bin()
-        .args(["resume", "--quiet"])
-        .arg(&b)
-        .arg("--out")
-        .arg(&c)
-        .output()
-        .expect("resume");
+    let o = resume(&b, Some(&c));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_same(&a, &c);
     // Resuming in place rewrites the input.
-    let o = bin()
-        .args(["resume", "--quiet"])
-        .arg(&b)
-        .output()
-        .expect("resume in place");
+    let o = resume(&b, None);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_same(&a, &b);
 }
@@ -174,13 +174,7 @@ fn sigkill_leaves_a_readable_prefix_that_resumes_bit_for_bit() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(Replay::open(&recovered).expect("open").is_finished());
     let c = tmp("kill-c.mcap");
-    let o = bin()
-        .args(["resume", "--quiet"])
-        .arg(&b)
-        .arg("--out")
-        .arg(&c)
-        .output()
-        .expect("resume");
+    let o = resume(&b, Some(&c));
     if !has_checkpoint {
         assert!(!o.status.success());
         assert!(String::from_utf8_lossy(&o.stderr).contains("no checkpoint"));
