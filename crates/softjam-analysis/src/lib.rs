@@ -2,6 +2,7 @@
 //! of frames, and their tables as Polars frames. Depends on the frame format and the shared
 //! geometry, never on the integrator.
 
+pub mod colour;
 pub mod correlate;
 pub mod fit;
 pub mod msd;

@@ -392,6 +392,7 @@ fn fields_dim<const D: usize>(ctx: &Ctx, a: &FieldsArgs) -> Result<()> {
     let mut t = Vec::new();
     let mut id = Vec::new();
     let mut x: Vec<Vec<f64>> = vec![Vec::new(); D];
+    let mut radius = Vec::new();
     let mut cols: [Vec<f64>; 4] = Default::default();
     let mut chis: [Vec<u8>; 3] = Default::default();
     ctx.for_frames::<D>(|f| {
@@ -407,6 +408,7 @@ fn fields_dim<const D: usize>(ctx: &Ctx, a: &FieldsArgs) -> Result<()> {
                 x[k].push(f.positions[i][k]);
             }
         }
+        radius.extend_from_slice(&f.radii);
         for (c, q) in cols.iter_mut().zip([s, d, v, r]) {
             c.extend(q);
         }
@@ -420,6 +422,7 @@ fn fields_dim<const D: usize>(ctx: &Ctx, a: &FieldsArgs) -> Result<()> {
     let as_i32 = |v: Vec<u8>| v.into_iter().map(i32::from).collect::<Vec<i32>>();
     let [cv, cd, cr] = chis.map(as_i32);
     columns.extend([
+        col("radius", radius),
         col("speed", s),
         col("D2", d),
         col("V_i", v),
@@ -704,11 +707,13 @@ fn displacements_dim<const D: usize>(ctx: &Ctx, a: &DisplacementArgs) -> Result<
         a.sub_box.is_empty() || (0..D).all(|k| x[k] >= a.sub_box[k] && x[k] < a.sub_box[D + k])
     };
     let mut id = Vec::new();
+    let mut radius = Vec::new();
     let mut x: Vec<Vec<f64>> = vec![Vec::new(); D];
     let mut dx: Vec<Vec<f64>> = vec![Vec::new(); D];
     for i in 0..f0.len() {
         if inside(&f0.positions[i]) {
             id.push(i as u32);
+            radius.push(f0.radii[i]);
             let (u0, u1) = (f0.unwrapped(i), f1.unwrapped(i));
             for k in 0..D {
                 x[k].push(f0.positions[i][k]);
@@ -716,7 +721,7 @@ fn displacements_dim<const D: usize>(ctx: &Ctx, a: &DisplacementArgs) -> Result<
             }
         }
     }
-    let mut columns = vec![col("id", id)];
+    let mut columns = vec![col("id", id), col("radius", radius)];
     for (k, name) in ["x", "y", "z"].iter().take(D).enumerate() {
         columns.push(col(name, std::mem::take(&mut x[k])));
     }

@@ -8,3 +8,5 @@ pub mod pipeline;
 pub mod progress;
 pub mod recording;
 pub mod simulate;
+pub mod slurm;
+pub mod viewer;

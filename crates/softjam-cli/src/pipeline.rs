@@ -1,7 +1,6 @@
 //! Executing a pipeline plan: runs (concurrently within the cores), analyses, figures, manifest.
 
 use anyhow::{bail, Context, Result};
-use softjam_pipeline::figure::{columns, lines, thin};
 use softjam_pipeline::plan::{FigureItem, RunItem};
 use softjam_pipeline::{Pipeline, Plan};
 use std::collections::BTreeMap;
@@ -43,20 +42,41 @@ impl Dirs {
     }
 }
 
-pub fn run(file: &Path, out: Option<&Path>, dry_run: bool) -> Result<()> {
+/// How `run` executes a plan.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RunOptions {
+    /// Print the plan and stop.
+    pub dry_run: bool,
+    /// Execute only the run with this index in the plan (a Slurm array task), nothing else.
+    pub only_run: Option<usize>,
+    /// Threads per run (default: the cores shared among the concurrent runs).
+    pub threads: Option<usize>,
+}
+
+/// Reads and resolves a pipeline file.
+pub fn load(file: &Path) -> Result<Plan> {
     let text =
         std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
-    let plan = Pipeline::from_toml(&text)
+    Ok(Pipeline::from_toml(&text)
         .with_context(|| format!("in {}", file.display()))?
-        .plan()?;
-    let out = out
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("results").join(&plan.name));
+        .plan()?)
+}
+
+/// The output folder: `out`, or results/<pipeline name>.
+pub fn out_dir(plan: &Plan, out: Option<&Path>) -> PathBuf {
+    out.map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("results").join(&plan.name))
+}
+
+pub fn run(file: &Path, out: Option<&Path>, opt: RunOptions) -> Result<()> {
+    let plan = load(file)?;
+    let out = out_dir(&plan, out);
     let d = Dirs {
         runs: out.join("runs"),
         tables: out.join("tables"),
         figures: out.join("figures"),
     };
+    let dry_run = opt.dry_run;
     let done_run = |r: &RunItem| d.run(&r.key).exists();
     let done_analysis = |k: &str| d.table(k).join("DONE").exists();
     let done_figure = |f: &FigureItem| {
@@ -100,10 +120,26 @@ pub fn run(file: &Path, out: Option<&Path>, dry_run: bool) -> Result<()> {
     }
     let mut wall: BTreeMap<String, f64> = previous_walls(&out.join("manifest.json"));
     // Runs: as many at once as there are cores, each with an equal share of threads.
+    if let Some(k) = opt.only_run {
+        let r = plan.runs.get(k).ok_or_else(|| {
+            anyhow::anyhow!(
+                "--only-run {k}: the plan has runs 0..={} only",
+                plan.runs.len().saturating_sub(1)
+            )
+        })?;
+        if done_run(r) {
+            println!("run {} ({}) is cached", r.label, r.key);
+        } else {
+            let threads = opt.threads.unwrap_or(0);
+            one_run(&sibling("softjam-sim")?, &d, r, threads)?;
+            println!("run {} ({}) finished", r.label, r.key);
+        }
+        return Ok(());
+    }
     let todo: Vec<&RunItem> = plan.runs.iter().filter(|r| !done_run(r)).collect();
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let slots = todo.len().clamp(1, cores);
-    let threads = (cores / slots).max(1);
+    let threads = opt.threads.unwrap_or((cores / slots).max(1));
     let queue = Mutex::new(todo.iter().enumerate().collect::<Vec<_>>());
     let results: Mutex<Vec<Result<(String, f64)>>> = Mutex::new(Vec::new());
     let sim = sibling("softjam-sim")?;
@@ -172,7 +208,10 @@ pub fn run(file: &Path, out: Option<&Path>, dry_run: bool) -> Result<()> {
         draw(&d, f)?;
         std::fs::write(d.figure(&f.spec.name).with_extension("key"), &f.key)?;
         wall.insert(f.key.clone(), t0.elapsed().as_secs_f64());
-        println!("figure {} written", d.figure(&f.spec.name).display());
+        println!(
+            "figure {} (and .png) written",
+            d.figure(&f.spec.name).display()
+        );
     }
     write_manifest(&out.join("manifest.json"), &plan, &d, &wall)?;
     println!("manifest {}", out.join("manifest.json").display());
@@ -200,63 +239,8 @@ fn one_run(sim: &Path, d: &Dirs, r: &RunItem, threads: usize) -> Result<()> {
 }
 
 fn draw(d: &Dirs, f: &FigureItem) -> Result<()> {
-    let path = d.figure(&f.spec.name);
-    let first = |table: &str| -> Result<PathBuf> {
-        let (_, key) = f
-            .inputs
-            .first()
-            .ok_or_else(|| anyhow::anyhow!("figure {} has no input", f.spec.name))?;
-        Ok(d.table(key).join(format!("{table}.parquet")))
-    };
-    match f.spec.kind.as_str() {
-        "decay" => {
-            let mut series = Vec::new();
-            for (label, key) in &f.inputs {
-                for (_, v) in columns(&d.table(key).join("decay.parquet"), "t", "v_rms", None)? {
-                    series.push((label.clone(), thin(&v, 50.0)));
-                }
-            }
-            lines(&path, "v_rms(t)", "t", "v_rms", &series, true, true)?;
-        }
-        "speeds" => {
-            let s = columns(&first("speeds")?, "log10_v_minus_mode", "pdf", Some("t"))?;
-            let s: Vec<_> = s
-                .into_iter()
-                .map(|(t, v)| (format!("t = {t}"), v))
-                .collect();
-            lines(
-                &path,
-                "log-speed distributions, shifted to the mode",
-                "log10 |v| - mode",
-                "pdf",
-                &s,
-                false,
-                true,
-            )?;
-        }
-        "l_star" => {
-            let mut series = Vec::new();
-            for (label, key) in &f.inputs {
-                for (_, v) in columns(
-                    &d.table(key).join("l_star.parquet"),
-                    "t",
-                    "l_star_chi_v",
-                    None,
-                )? {
-                    series.push((label.clone(), v));
-                }
-            }
-            lines(&path, "l*(t) of chi_v", "t", "l*", &series, true, true)?;
-        }
-        _ => {
-            let s = columns(&first("msd")?, "dt", "msd", Some("t_w"))?;
-            let s: Vec<_> = s
-                .into_iter()
-                .map(|(t, v)| (format!("t_w = {t}"), v))
-                .collect();
-            lines(&path, "aging MSD", "dt", "<dr^2>", &s, true, true)?;
-        }
-    }
+    let stem = d.figures.join(&f.spec.name);
+    softjam_pipeline::figures::draw(f, |key| d.table(key), &stem)?;
     Ok(())
 }
 

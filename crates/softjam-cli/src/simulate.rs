@@ -1,6 +1,7 @@
 //! `softjam-sim run`: raw arguments → validated plan → run with outputs attached.
 
 use crate::recording;
+use crate::viewer::{Colouring, Mirror, Target};
 use anyhow::{Context, Result};
 use clap::Args;
 use softjam_record::{Recorder, Replay};
@@ -167,6 +168,8 @@ pub struct Outputs<'a> {
     pub mcap: Option<&'a Path>,
     /// Per-step diagnostics as CSV as well.
     pub csv: Option<&'a Path>,
+    /// The live Rerun mirror and the field that colours its particles.
+    pub view: Option<(&'a Target, Colouring)>,
 }
 
 /// Builds the initial state (every input error surfaces here, before any output exists), then
@@ -204,11 +207,22 @@ fn run_dim<const D: usize>(
         }
         None => None,
     };
+    let mirror = match out.view {
+        Some((target, by)) => Some(Mirror::<D>::start(
+            target,
+            conf.box_side,
+            &conf.radii,
+            by,
+            quiet,
+        )?),
+        None => None,
+    };
     drive(
         plan,
         &mut sys,
         &schedule,
         recorder,
+        mirror,
         out.csv,
         quiet,
         stop,
@@ -223,6 +237,7 @@ fn drive<const D: usize>(
     sys: &mut System<D>,
     schedule: &Schedule,
     mut recorder: Option<Recorder<D>>,
+    mut mirror: Option<Mirror<D>>,
     csv_path: Option<&Path>,
     quiet: bool,
     stop: Arc<AtomicBool>,
@@ -246,6 +261,9 @@ fn drive<const D: usize>(
         if let Some(c) = csv.as_mut() {
             obs.push(c);
         }
+        if let Some(m) = mirror.as_mut() {
+            obs.push(m);
+        }
         obs.push(&mut progress);
         softjam_sim::run(plan, sys, schedule, &mut obs, &stop, start)
     };
@@ -254,12 +272,16 @@ fn drive<const D: usize>(
     // Close the outputs even when the run failed, then report the first error.
     let rec = recorder.map(|r| r.finish());
     let csv_done = csv.map(|c| c.finish());
+    let mirror_done = mirror.map(|m| m.finish());
     let summary = summary?;
     if let Some(r) = rec {
         r.context("the recording could not be finished")?;
     }
     if let Some(c) = csv_done {
         c.context("cannot finish the diagnostics file")?;
+    }
+    if let Some(m) = mirror_done {
+        m.context("the Rerun mirror could not be finished")?;
     }
     Ok(Outcome {
         summary,
@@ -334,6 +356,7 @@ fn resume_dim<const D: usize>(
         &mut sys,
         &schedule,
         Some(rec),
+        None,
         None,
         quiet,
         stop,

@@ -3,6 +3,7 @@
 //! what it depends on, so a second execution redoes only what changed.
 
 pub mod figure;
+pub mod figures;
 pub mod plan;
 
 pub use plan::{Artefact, Pipeline, PipelineError, Plan};

@@ -56,7 +56,16 @@ pub const ANALYSES: [&str; 7] = [
     "intermittency",
     "displacements",
 ];
-pub const FIGURES: [&str; 4] = ["decay", "speeds", "l_star", "msd"];
+pub const FIGURES: [&str; 8] = [
+    "decay",
+    "speeds",
+    "maps",
+    "arrows",
+    "correlation",
+    "l_star",
+    "msd",
+    "intermittency",
+];
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -73,8 +82,28 @@ pub struct AnalysisSpec {
 pub struct FigureSpec {
     /// File name (without extension) of the figure.
     pub name: String,
-    /// What it plots: `decay` (v_rms against t, one curve per run), `speeds`, `l_star`, `msd`.
+    /// What it plots (README, "Figures"): `decay` and `l_star` (one curve per run), `speeds`,
+    /// `maps`, `arrows`, `correlation`, `msd`, `intermittency` (one run).
     pub kind: String,
+    /// The run label (e.g. `phi=0.9`) of a one-run figure; default the first run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub run: Option<String>,
+    /// The frame time of `maps` (default the last one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub t: Option<f64>,
+    /// The side of the square window that `maps` and `arrows` show (default min(L, 120) for `maps`, min(L, 80) for `arrows`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub window: Option<f64>,
+    /// The χ field of `correlation`: `chi_v`, `chi_D2` (default) or `chi_abs_dV_dt`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quantity: Option<String>,
+}
+
+impl FigureSpec {
+    /// Figures of every run of the plan (the rest show one run).
+    pub fn all_runs(&self) -> bool {
+        matches!(self.kind.as_str(), "decay" | "l_star")
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -145,7 +174,10 @@ fn figure_source(kind: &str) -> &'static str {
     match kind {
         "decay" => "decay",
         "speeds" => "speeds",
-        "l_star" => "correlate",
+        "maps" => "fields",
+        "arrows" => "displacements",
+        "correlation" | "l_star" => "correlate",
+        "intermittency" => "intermittency",
         _ => "msd",
     }
 }
@@ -241,8 +273,30 @@ impl Pipeline {
                 ));
             }
             let src = figure_source(&f.kind);
+            let chosen: Vec<&RunItem> = if f.all_runs() {
+                runs.iter().collect()
+            } else {
+                match &f.run {
+                    Some(l) => vec![runs.iter().find(|r| &r.label == l).ok_or_else(|| {
+                        let labels: Vec<&str> = runs.iter().map(|r| r.label.as_str()).collect();
+                        invalid("figure.run", l, format!("one of the run labels {labels:?}"))
+                    })?],
+                    None => runs.iter().take(1).collect(),
+                }
+            };
+            if let Some(q) = &f.quantity {
+                const Q: [&str; 3] = ["chi_v", "chi_D2", "chi_abs_dV_dt"];
+                if !Q.contains(&q.as_str()) {
+                    return Err(invalid("figure.quantity", q, format!("one of {Q:?}")));
+                }
+            }
+            if let Some(w) = f.window {
+                if !(w > 0.0 && w.is_finite()) {
+                    return Err(invalid("figure.window", w, "a positive side length"));
+                }
+            }
             let mut inputs = Vec::new();
-            for r in &runs {
+            for r in chosen {
                 let a = analyses
                     .iter()
                     .find(|a| a.run_key == r.key && a.spec.kind == src)
@@ -256,7 +310,9 @@ impl Pipeline {
                 inputs.push((r.label.clone(), a.key.clone()));
             }
             let ins: Vec<&str> = inputs.iter().map(|i| i.1.as_str()).collect();
-            let key = hash(&[&["figure", &f.name, &f.kind], ins.as_slice()].concat());
+            // Every option of the figure decides its key, so editing one re-plots it.
+            let spec = toml::to_string(f).map_err(|e| PipelineError::Toml(e.to_string()))?;
+            let key = hash(&[&["figure", &spec], ins.as_slice()].concat());
             figures.push(FigureItem {
                 key,
                 spec: f.clone(),

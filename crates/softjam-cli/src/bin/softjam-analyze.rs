@@ -36,6 +36,23 @@ enum Cmd {
     All(analyze::Common),
     /// Timings of the kernels on a synthetic configuration.
     Bench(softjam_cli::analyze_bench::Args),
+    /// Show a recording in the Rerun viewer: frames, diagnostics, the fields and displacement
+    /// arrows computed on the fly (needs the `rerun` feature). Needs /frames and /diagnostics.
+    View(ViewCmd),
+}
+
+#[derive(clap::Args)]
+struct ViewCmd {
+    /// The MCAP recording.
+    input: std::path::PathBuf,
+    #[command(flatten)]
+    view: softjam_cli::viewer::ViewArgs,
+    /// Only the particles and diagnostics: no field maps, no displacement arrows.
+    #[arg(long)]
+    no_fields: bool,
+    /// Show the readable prefix of a truncated recording.
+    #[arg(long)]
+    allow_truncated: bool,
 }
 
 fn main() -> ExitCode {
@@ -59,5 +76,32 @@ fn run() -> Result<()> {
         Cmd::Displacements(a) => analyze::displacements(&a),
         Cmd::All(c) => analyze::all(&c),
         Cmd::Bench(a) => softjam_cli::analyze_bench::main(&a),
+        Cmd::View(v) => view(&v),
     }
+}
+
+#[cfg(feature = "rerun")]
+fn view(v: &ViewCmd) -> Result<()> {
+    let target = v.view.target()?.ok_or_else(|| {
+        anyhow::anyhow!(
+            "say where to show it: --rerun-spawn, --rerun-connect [URL] or --rerun-save FILE.rrd"
+        )
+    })?;
+    softjam_cli::viewer::recording::view(
+        &v.input,
+        &target,
+        softjam_cli::viewer::recording::Options {
+            colour: v.view.rerun_colour,
+            fields: !v.no_fields,
+            arrows: !v.no_fields,
+            allow_truncated: v.allow_truncated,
+        },
+    )
+}
+
+#[cfg(not(feature = "rerun"))]
+fn view(v: &ViewCmd) -> Result<()> {
+    let _ = (v.no_fields, v.allow_truncated, &v.input);
+    v.view.target()?;
+    anyhow::bail!("this softjam was built without the `rerun` feature; rebuild with `cargo build --release -p softjam-cli --features rerun`")
 }

@@ -27,14 +27,37 @@ enum Cmd {
         /// Print the plan (each artefact, its key, cached or to do) and stop.
         #[arg(long)]
         dry_run: bool,
+        /// Execute only the run with this index in the plan and nothing else (what each task of
+        /// a Slurm job array does).
+        #[arg(long)]
+        only_run: Option<usize>,
+        /// Threads per run (default: the cores shared among the concurrent runs).
+        #[arg(long)]
+        threads: Option<usize>,
     },
+    /// Write a Slurm job array (one task per run) and a dependent job for the analyses and
+    /// figures; `--submit` submits both.
+    Slurm(softjam_cli::slurm::Args),
 }
 
 fn main() -> ExitCode {
     let r: Result<()> = match Cli::parse().cmd {
-        Cmd::Run { file, out, dry_run } => {
-            softjam_cli::pipeline::run(&file, out.as_deref(), dry_run)
-        }
+        Cmd::Run {
+            file,
+            out,
+            dry_run,
+            only_run,
+            threads,
+        } => softjam_cli::pipeline::run(
+            &file,
+            out.as_deref(),
+            softjam_cli::pipeline::RunOptions {
+                dry_run,
+                only_run,
+                threads,
+            },
+        ),
+        Cmd::Slurm(a) => softjam_cli::slurm::main(&a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -42,6 +42,8 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        #[command(flatten)]
+        view: softjam_cli::viewer::ViewArgs,
     },
     /// Print a recording's header, topics, counts, time span, compression and whether it was finished.
     Inspect { file: PathBuf },
@@ -79,8 +81,10 @@ fn real_main() -> Result<()> {
             csv,
             dry_run,
             quiet,
+            view,
         } => {
             let plan = over.resolve()?;
+            let target = view.target()?;
             if dry_run {
                 return dry(&plan);
             }
@@ -94,6 +98,7 @@ fn real_main() -> Result<()> {
                 Outputs {
                     mcap: out.as_deref(),
                     csv: csv.as_deref(),
+                    view: target.as_ref().map(|t| (t, view.rerun_colour)),
                 },
                 quiet,
                 stop_flag()?,

@@ -1,0 +1,80 @@
+//! Reading the analyses' Parquet tables for plotting.
+
+use super::FigureError;
+use polars::prelude::*;
+use std::path::Path;
+
+pub type Series2 = (String, Vec<(f64, f64)>);
+
+/// Two columns of a Parquet table, rows where both are finite (and positive on log axes).
+pub fn columns(
+    path: &Path,
+    x: &str,
+    y: &str,
+    group: Option<&str>,
+) -> Result<Vec<Series2>, FigureError> {
+    let mut names = vec![x, y];
+    names.extend(group);
+    let mut c = read(path, &names)?.into_iter();
+    let (xs, ys) = (c.next().unwrap_or_default(), c.next().unwrap_or_default());
+    let gs = c.next().unwrap_or_else(|| vec![0.0; xs.len()]);
+    let mut out: Vec<(f64, Vec<(f64, f64)>)> = Vec::new();
+    for ((&a, &b), &g) in xs.iter().zip(&ys).zip(&gs) {
+        if !(a.is_finite() && b.is_finite()) {
+            continue;
+        }
+        match out.iter_mut().find(|(k, _)| *k == g) {
+            Some((_, v)) => v.push((a, b)),
+            None => out.push((g, vec![(a, b)])),
+        }
+    }
+    Ok(out
+        .into_iter()
+        .map(|(g, v)| (super::chart::tick(&g), v))
+        .collect())
+}
+
+/// Keeps at most about `per_decade` points per decade of x (the first of each bin), so long
+/// diagnostics make small files.
+pub fn thin(v: &[(f64, f64)], per_decade: f64) -> Vec<(f64, f64)> {
+    let mut last = i64::MIN;
+    v.iter()
+        .filter(|(x, _)| {
+            let b = if *x > 0.0 {
+                (x.log10() * per_decade).floor() as i64
+            } else {
+                i64::MIN + 1
+            };
+            let keep = b != last;
+            last = b;
+            keep
+        })
+        .copied()
+        .collect()
+}
+
+/// Columns of a Parquet table as f64 (nulls as NaN), in the order asked.
+pub fn read(path: &Path, names: &[&str]) -> Result<Vec<Vec<f64>>, FigureError> {
+    let fail = |reason: String| FigureError::Table {
+        path: path.display().to_string(),
+        reason,
+    };
+    let f = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+    let df = ParquetReader::new(f)
+        .finish()
+        .map_err(|e| fail(e.to_string()))?;
+    names
+        .iter()
+        .map(|name| {
+            let c = df
+                .column(name)
+                .map_err(|e| fail(e.to_string()))?
+                .cast(&DataType::Float64)
+                .map_err(|e| fail(e.to_string()))?;
+            let ca = c.f64().map_err(|e| fail(e.to_string()))?.clone();
+            Ok((0..ca.len())
+                .map(|k| ca.get(k).unwrap_or(f64::NAN))
+                .collect())
+        })
+        .collect()
+}
