@@ -272,3 +272,112 @@ pub fn correlation_length(c: &[f64], dr: f64, threshold: f64) -> f64 {
     }
     f64::NAN
 }
+
+/// Default split and grid cell of [`Method::Hybrid`].
+pub const SPLIT: f64 = 20.0;
+pub const CELL: f64 = 1.0;
+
+/// How pairs are counted.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Method {
+    /// Every pair enumerated out to r_max.
+    Exact,
+    /// Hot–hot pairs exact out to r_max; all pairs and the value correlation exact below
+    /// `split` and from an FFT on a grid of cells no wider than `cell` beyond it (d = 2; in
+    /// d = 3 this is `Exact`). The grid moves pairs near a bin edge to the next bin; for the
+    /// huge all-pair counts that changes C(r) of a χ field by far less than 10⁻³, while a
+    /// grid estimate of the sparse hot–hot counts would not.
+    Hybrid { split: f64, cell: f64 },
+}
+
+/// Every correlator of one frame, computed in one pass over the pairs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Correlations {
+    /// Ordered pairs per bin (in grid bins: pairs by cell distance).
+    pub pairs: Vec<u64>,
+    /// C(r) of each threshold field, as `threshold_correlation`.
+    pub chi: Vec<Vec<f64>>,
+    /// The normalised correlation of the fluctuations of q, as `value_correlation`.
+    pub value: Vec<f64>,
+}
+
+/// C(r) of each χ in `chis` and of the fluctuations of `q`, per bin [k·dr, (k+1)·dr) to r_max.
+pub fn correlations<const D: usize>(
+    pos: &[Vector<D>],
+    bx: &PeriodicBox<D>,
+    r_max: f64,
+    dr: f64,
+    chis: &[Vec<u8>],
+    q: &[f64],
+    method: Method,
+) -> Correlations {
+    let bins = (r_max / dr).ceil() as usize;
+    let split_bins = match method {
+        Method::Hybrid { split, .. } if D == 2 => ((split / dr).ceil() as usize).clamp(1, bins),
+        _ => bins,
+    };
+    let n = pos.len() as f64;
+    let mean = q.iter().sum::<f64>() / n;
+    let dq: Vec<f64> = q.iter().map(|v| v - mean).collect();
+    let var = dq.iter().map(|v| v * v).sum::<f64>() / n;
+    let r_exact = split_bins as f64 * dr;
+    let (mut pairs, mut qq) = pair_histogram(pos, bx, r_exact, dr, Some(&dq));
+    let hot_pairs: Vec<Vec<f64>> = chis
+        .iter()
+        .map(|chi| {
+            let hot: Vec<Vector<D>> = pos
+                .iter()
+                .zip(chi)
+                .filter(|(_, &c)| c == 1)
+                .map(|(x, _)| *x)
+                .collect();
+            pair_histogram(&hot, bx, r_max, dr, None)
+                .0
+                .into_iter()
+                .map(|c| c as f64)
+                .collect()
+        })
+        .collect();
+    if let (Method::Hybrid { cell, .. }, true) = (method, split_bins < bins) {
+        let p2: Vec<[f64; 2]> = pos.iter().map(|x| [x[0], x[1]]).collect();
+        let g = crate::grid::Grid2::new(&p2, bx.side(), cell);
+        let table = g.bin_table(dr, split_bins, bins);
+        let ones = vec![1.0; pos.len()];
+        pairs.extend(
+            g.pair_sums(&ones, &table, bins - split_bins)
+                .into_iter()
+                .map(|c| c.round().max(0.0) as u64),
+        );
+        qq.extend(g.pair_sums(&dq, &table, bins - split_bins));
+    }
+    let chi = chis
+        .iter()
+        .zip(&hot_pairs)
+        .map(|(c, h)| {
+            let p = c.iter().filter(|&&x| x == 1).count() as f64 / n;
+            pairs
+                .iter()
+                .zip(h)
+                .map(|(&a, &hh)| {
+                    if a == 0 || p <= 0.0 || p >= 1.0 {
+                        f64::NAN
+                    } else {
+                        (hh / a as f64 - p * p) / (p - p * p)
+                    }
+                })
+                .collect()
+        })
+        .collect();
+    let value = pairs
+        .iter()
+        .zip(&qq)
+        .map(|(&c, &w)| {
+            if c == 0 || var == 0.0 {
+                f64::NAN
+            } else {
+                w / c as f64 / var
+            }
+        })
+        .collect();
+    Correlations { pairs, chi, value }
+}

@@ -5,6 +5,7 @@
 pub mod colour;
 pub mod correlate;
 pub mod fit;
+pub mod grid;
 pub mod msd;
 pub mod nonaffine;
 pub mod speeds;

@@ -37,7 +37,7 @@ fn interior(x: &Vector<2>, l: f64) -> bool {
 
 #[test]
 fn affine_field_has_no_nonaffine_part_and_d2_scales_quadratically() {
-    let n = 20_000;
+    let n = 100_000;
     let radii = species_radii(n);
     let l = box_length(2, &radii, 0.9);
     let bx = PeriodicBox::<2>::new(l);
@@ -50,9 +50,17 @@ fn affine_field_has_no_nonaffine_part_and_d2_scales_quadratically() {
         .collect();
     assert!(inner.len() > n / 2);
     for &i in &inner {
+        // Zero to rounding: relative to Σ_j |dv_ij|², the scale of D² for any field.
+        let scale: f64 = list
+            .neighbours(i)
+            .map(|j| {
+                let (a, b) = (aff[i], aff[j as usize]);
+                (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)
+            })
+            .sum();
         assert!(
-            d[i] < 1e-20,
-            "D² = {} for an affine field at particle {i}",
+            d[i] < 1e-15 * scale,
+            "D² = {} for an affine field at particle {i} (scale {scale})",
             d[i]
         );
     }
@@ -276,4 +284,80 @@ fn pair_histogram_is_brute_force() {
             assert!((s[k] - bs[k]).abs() <= 1e-9 * bs[k].abs().max(1.0));
         }
     }
+}
+
+#[test]
+fn the_fft_grid_gives_the_exact_correlations_within_1e_3() {
+    use softjam_analysis::correlate::{correlations, Method};
+    // A smooth random field of wavelengths L/5 .. L/2 (65..160) thresholded at its top 10 %, on uniform
+    // points at the density of φ = 0.9: C(r) decays over tens of units, as in aged runs.
+    let n = 100_000;
+    let l = (n as f64 / 0.19).sqrt();
+    let pos = points(n, l, 5);
+    let modes: Vec<(f64, f64, f64)> = (0..12)
+        .map(|k| {
+            let a = uniform(9, Purpose::ThermalNoise, 0, 3 * k) * std::f64::consts::TAU;
+            let m = 2.0 + (uniform(9, Purpose::ThermalNoise, 0, 3 * k + 1) * 4.0).floor();
+            let ph = uniform(9, Purpose::ThermalNoise, 0, 3 * k + 2) * std::f64::consts::TAU;
+            let kk = std::f64::consts::TAU * m / l;
+            (kk * a.cos(), kk * a.sin(), ph)
+        })
+        .collect();
+    let f: Vec<f64> = pos
+        .iter()
+        .map(|x| {
+            modes
+                .iter()
+                .map(|(kx, ky, ph)| (kx * x[0] + ky * x[1] + ph).cos())
+                .sum()
+        })
+        .collect();
+    let chis = vec![
+        threshold(&f, 0.1),
+        threshold(&f.iter().map(|v| -v).collect::<Vec<_>>(), 0.2),
+    ];
+    let bx = PeriodicBox::<2>::new(l);
+    let exact = correlations(&pos, &bx, 50.0, 1.0, &chis, &f, Method::Exact);
+    let hybrid = correlations(
+        &pos,
+        &bx,
+        50.0,
+        1.0,
+        &chis,
+        &f,
+        Method::Hybrid {
+            split: 20.0,
+            cell: 1.0,
+        },
+    );
+    let worst = |e: &[f64], h: &[f64]| (0..50).map(|k| (e[k] - h[k]).abs()).fold(0.0, f64::max);
+    for (e, h) in exact
+        .chi
+        .iter()
+        .chain([&exact.value])
+        .zip(hybrid.chi.iter().chain([&hybrid.value]))
+    {
+        assert!(e[15] > 0.1, "the field is correlated at r = 15: {}", e[15]);
+        for k in 0..20 {
+            // Below the split both count exactly (sums in another order: 1e-12).
+            assert!((e[k] - h[k]).abs() < 1e-12, "bin {k}: {} vs {}", e[k], h[k]);
+        }
+    }
+    for (e, h) in exact.chi.iter().zip(&hybrid.chi) {
+        let w = worst(e, h);
+        eprintln!("χ: largest |ΔC| = {w:.2e}");
+        assert!(w < 1e-3, "χ: largest |ΔC| = {w}");
+    }
+    // The value correlation's grid pairs carry products δq_i δq_j of either sign: its grid
+    // error is noise: 2e-3 at N = 10⁵, 0.8e-3 at N = 10⁶ (`softjam-analyze bench --exact`).
+    let w = worst(&exact.value, &hybrid.value);
+    eprintln!("value: largest |ΔC| = {w:.2e}");
+    assert!(w < 4e-3, "value: largest |ΔC| = {w}");
+    // And it agrees with the one-field functions.
+    let (all, _) = pair_histogram(&pos, &bx, 50.0, 1.0, None);
+    assert_eq!(exact.pairs, all);
+    assert_eq!(
+        exact.chi[0],
+        threshold_correlation(&pos, &chis[0], &bx, 50.0, 1.0, &all)
+    );
 }

@@ -3,9 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use polars::prelude::DataFrame;
-use softjam_analysis::correlate::{
-    correlation_length, pair_histogram, threshold_correlation, value_correlation,
-};
+use softjam_analysis::correlate::{correlation_length, correlations, Method};
 use softjam_analysis::fit::power_law;
 use softjam_analysis::msd::AgingMsd;
 use softjam_analysis::nonaffine::{d2, energies_and_rates, neighbours_within};
@@ -459,6 +457,25 @@ pub struct CorrelateArgs {
     pub fit_min: Option<f64>,
     #[arg(long)]
     pub fit_max: Option<f64>,
+    /// Pair counting: `exact` enumerates every pair to r_max; `hybrid` (d = 2) counts hot–hot
+    /// pairs exactly and all pairs exactly below r = 20, by FFT on a grid beyond (README,
+    /// "Analyses"); `auto` is hybrid in d = 2 when r_max > 20, exact otherwise.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "exact", "hybrid"])]
+    pub method: String,
+}
+
+/// The pair-counting method `--method` asks for.
+fn method<const D: usize>(a: &CorrelateArgs) -> Method {
+    let hybrid = Method::Hybrid {
+        split: softjam_analysis::correlate::SPLIT,
+        cell: softjam_analysis::correlate::CELL,
+    };
+    match a.method.as_str() {
+        "exact" => Method::Exact,
+        "hybrid" => hybrid,
+        _ if D == 2 && a.r_max > softjam_analysis::correlate::SPLIT => hybrid,
+        _ => Method::Exact,
+    }
 }
 
 pub fn correlate(a: &CorrelateArgs) -> Result<()> {
@@ -479,6 +496,7 @@ pub fn correlate(a: &CorrelateArgs) -> Result<()> {
             ("fraction", a.fraction.to_string()),
             ("threshold", a.threshold.to_string()),
             ("radius", a.radius.to_string()),
+            ("method", a.method.clone()),
         ],
     )?;
     let l = ctx.replay.header().box_side;
@@ -503,21 +521,12 @@ fn correlate_dim<const D: usize>(ctx: &Ctx, a: &CorrelateArgs) -> Result<()> {
         let bx = PeriodicBox::<D>::new(f.box_side);
         let (s, d, _, r) = frame_fields(f, a.radius)?;
         let rabs: Vec<f64> = r.iter().map(|x| x.abs()).collect();
-        let (all, _) = pair_histogram(&f.positions, &bx, a.r_max, a.dr, None);
-        let c: Vec<Vec<f64>> = [&s, &d, &rabs]
+        let chis: Vec<Vec<u8>> = [&s, &d, &rabs]
             .iter()
-            .map(|q| {
-                threshold_correlation(
-                    &f.positions,
-                    &threshold(q, a.fraction),
-                    &bx,
-                    a.r_max,
-                    a.dr,
-                    &all,
-                )
-            })
+            .map(|q| threshold(q, a.fraction))
             .collect();
-        let cs = value_correlation(&f.positions, &s, &bx, a.r_max, a.dr);
+        let cor = correlations(&f.positions, &bx, a.r_max, a.dr, &chis, &s, method::<D>(a));
+        let (all, c, cs) = (cor.pairs, cor.chi, cor.value);
         for k in 0..all.len() {
             rows[0].push(f.t);
             rows[1].push((k as f64 + 0.5) * a.dr);
@@ -913,6 +922,7 @@ pub fn all(c: &Common) -> Result<()> {
         radius: 3.0,
         fit_min: None,
         fit_max: None,
+        method: "auto".into(),
     })?;
     msd(&MsdArgs {
         common: c.clone(),

@@ -3,7 +3,7 @@
 //! replay reading speed on a recording written for the purpose.
 
 use anyhow::Result;
-use softjam_analysis::correlate::{pair_histogram, threshold_correlation};
+use softjam_analysis::correlate::{correlations, Method, CELL, SPLIT};
 use softjam_analysis::nonaffine::{d2, neighbours_within};
 use softjam_analysis::threshold::threshold;
 use softjam_core::rng::{normal_pair, uniform, Purpose};
@@ -18,6 +18,9 @@ pub struct Args {
     pub r_max: f64,
     #[arg(long, default_value_t = 3)]
     pub reps: usize,
+    /// Also time exact pair counting of the correlation (slow for N = 10⁶ at large r_max).
+    #[arg(long)]
+    pub exact: bool,
 }
 
 fn best<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
@@ -55,11 +58,52 @@ pub fn main(a: &Args) -> Result<()> {
         Ok(d2(&pos, &vel, &bx, &list))
     });
     let d = d?;
-    let chi = threshold(&d, 0.1);
-    let (t_c, _) = best(a.reps, || {
-        let (all, _) = pair_histogram(&pos, &bx, a.r_max, 1.0, None);
-        threshold_correlation(&pos, &chi, &bx, a.r_max, 1.0, &all)
+    // A χ with structure, as in an aged run: the top 10 % of a smooth random field of
+    // wavelengths L/50 .. L/10 (D² of random velocities would give C ≈ 0 at every r).
+    let modes: Vec<(f64, f64, f64)> = (0..16u64)
+        .map(|k| {
+            let u = |j| uniform(4, Purpose::ThermalNoise, 1, 3 * k + j);
+            let (ang, m, ph) = (
+                u(0) * std::f64::consts::TAU,
+                10.0 + (u(1) * 40.0).floor(),
+                u(2) * std::f64::consts::TAU,
+            );
+            let kk = std::f64::consts::TAU * m / l;
+            (kk * ang.cos(), kk * ang.sin(), ph)
+        })
+        .collect();
+    let field: Vec<f64> = pos
+        .iter()
+        .map(|x| {
+            modes
+                .iter()
+                .map(|(kx, ky, ph)| (kx * x[0] + ky * x[1] + ph).cos())
+                .sum()
+        })
+        .collect();
+    let chis = vec![threshold(&field, 0.1), threshold(&d, 0.1)];
+    let hybrid = Method::Hybrid {
+        split: SPLIT,
+        cell: CELL,
+    };
+    let (t_h, ch) = best(a.reps, || {
+        correlations(&pos, &bx, a.r_max, 1.0, &chis, &field, hybrid)
     });
+    let exact = if a.exact {
+        let (t, ce) = best(1, || {
+            correlations(&pos, &bx, a.r_max, 1.0, &chis, &field, Method::Exact)
+        });
+        let worst = |x: &[Vec<f64>], y: &[Vec<f64>]| {
+            x.iter()
+                .flatten()
+                .zip(y.iter().flatten())
+                .map(|(p, q)| (p - q).abs())
+                .fold(0.0, f64::max)
+        };
+        Some((t, worst(&ce.chi, &ch.chi), worst(&[ce.value], &[ch.value])))
+    } else {
+        None
+    };
     // Replay: frames of the same configuration written uncompressed, then read back whole.
     let dir = std::env::temp_dir().join(format!("softjam-abench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
@@ -112,10 +156,17 @@ pub fn main(a: &Args) -> Result<()> {
     );
     println!("{:<46} {:>10.4}", "neighbours within 3 + D²", t_d2);
     println!(
-        "{:<46} {:>10.4}",
-        format!("χ correlation to r_max = {}", a.r_max),
-        t_c
+        "{:<46} {:>10.4}   (two χ fields and the value correlation; exact below r = {SPLIT}, FFT cells ≤ {CELL} beyond)",
+        format!("correlations to r_max = {} (hybrid)", a.r_max),
+        t_h
     );
+    if let Some((t, dchi, dval)) = exact {
+        println!(
+            "{:<46} {:>10.4}   (max |ΔC| hybrid − exact: χ {dchi:.1e}, value {dval:.1e})",
+            format!("correlations to r_max = {} (exact)", a.r_max),
+            t
+        );
+    }
     println!(
         "{:<46} {:>10.4}   ({:.2} GB/s of uncompressed frame data)",
         format!("replay of {frames} frames ({bytes} bytes)"),

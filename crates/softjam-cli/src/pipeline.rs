@@ -53,11 +53,11 @@ pub struct RunOptions {
     pub threads: Option<usize>,
 }
 
-/// Reads and resolves a pipeline file.
-pub fn load(file: &Path) -> Result<Plan> {
+/// Reads and resolves a pipeline file, with `--set key.path=value` overrides.
+pub fn load(file: &Path, sets: &[String]) -> Result<Plan> {
     let text =
         std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
-    Ok(Pipeline::from_toml(&text)
+    Ok(Pipeline::from_toml_with(&text, sets)
         .with_context(|| format!("in {}", file.display()))?
         .plan()?)
 }
@@ -68,8 +68,8 @@ pub fn out_dir(plan: &Plan, out: Option<&Path>) -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("results").join(&plan.name))
 }
 
-pub fn run(file: &Path, out: Option<&Path>, opt: RunOptions) -> Result<()> {
-    let plan = load(file)?;
+pub fn run(file: &Path, out: Option<&Path>, sets: &[String], opt: RunOptions) -> Result<()> {
+    let plan = load(file, sets)?;
     let out = out_dir(&plan, out);
     let d = Dirs {
         runs: out.join("runs"),

@@ -60,7 +60,7 @@ fn header(name: &str, log: &Path, a: &Args) -> String {
 pub fn main(a: &Args) -> Result<()> {
     anyhow::ensure!(a.cpus_per_task >= 1, "--cpus-per-task must be at least 1");
     anyhow::ensure!(!a.wait || a.submit, "--wait needs --submit");
-    let plan = load(&a.file)?;
+    let plan = load(&a.file, &[])?;
     let out = absolute(&out_dir(&plan, a.out.as_deref()))?;
     let dir = out.join("slurm");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -187,6 +187,38 @@ impl Pipeline {
         toml::from_str(text).map_err(|e| PipelineError::Toml(e.to_string()))
     }
 
+    /// The pipeline with `key.path=value` overrides applied to the file's TOML before it is
+    /// read (`run.n=65536`, `sweep.phi=[0.9]`, `name="quick"`); the value is TOML, or a bare
+    /// string. Overridden runs get their own keys, so they never mix with the full ones.
+    pub fn from_toml_with(text: &str, sets: &[String]) -> Result<Self, PipelineError> {
+        let mut doc: toml::Table =
+            toml::from_str(text).map_err(|e| PipelineError::Toml(e.to_string()))?;
+        for s in sets {
+            let (path, value) = s
+                .split_once('=')
+                .ok_or_else(|| invalid("--set", s, "key.path=value"))?;
+            let value: toml::Value = toml::from_str::<toml::Table>(&format!("v = {value}"))
+                .ok()
+                .and_then(|mut t| t.remove("v"))
+                .unwrap_or_else(|| toml::Value::String(value.to_string()));
+            let keys: Vec<&str> = path.trim().split('.').collect();
+            let (last, parents) = keys
+                .split_last()
+                .ok_or_else(|| invalid("--set", s, "key.path=value"))?;
+            let mut t = &mut doc;
+            for k in parents {
+                t = t
+                    .entry(k.to_string())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                    .as_table_mut()
+                    .ok_or_else(|| invalid("--set", s, format!("{k} is not a table")))?;
+            }
+            t.insert(last.to_string(), value);
+        }
+        doc.try_into()
+            .map_err(|e: toml::de::Error| PipelineError::Toml(e.to_string()))
+    }
+
     pub fn plan(&self) -> Result<Plan, PipelineError> {
         if self.version != PIPELINE_VERSION {
             return Err(invalid(
@@ -418,5 +450,27 @@ mod tests {
             .plan()
             .expect_err("odd n");
         assert!(e.to_string().contains("`n` = 63"), "{e}");
+    }
+
+    #[test]
+    fn overrides_change_the_run_keys_and_bad_ones_name_the_field() {
+        let base = Pipeline::from_toml(P)
+            .expect("parses")
+            .plan()
+            .expect("plan");
+        let sets = ["run.n=128".to_string(), "sweep.phi=[0.9]".to_string()];
+        let p = Pipeline::from_toml_with(P, &sets).expect("parses");
+        assert_eq!(p.run.n, 128);
+        assert_eq!(p.sweep.phi, vec![0.9]);
+        let plan = p.plan().expect("plan");
+        assert_eq!(plan.runs.len(), 2, "seed [1, 2] stays");
+        assert!(plan
+            .runs
+            .iter()
+            .all(|r| base.runs.iter().all(|b| b.key != r.key)));
+        let e = Pipeline::from_toml_with(P, &["run.nope=1".to_string()]).expect_err("unknown key");
+        assert!(e.to_string().contains("nope"), "{e}");
+        let e = Pipeline::from_toml_with(P, &["run".to_string()]).expect_err("no =");
+        assert!(e.to_string().contains("--set"), "{e}");
     }
 }

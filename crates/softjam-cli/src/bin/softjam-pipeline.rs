@@ -34,6 +34,10 @@ enum Cmd {
         /// Threads per run (default: the cores shared among the concurrent runs).
         #[arg(long)]
         threads: Option<usize>,
+        /// Override a key of the file, e.g. `--set run.n=65536` for a quick look at a smaller
+        /// system (TOML value; repeatable). Overridden runs get keys of their own.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        sets: Vec<String>,
     },
     /// Write a Slurm job array (one task per run) and a dependent job for the analyses and
     /// figures; `--submit` submits both.
@@ -48,9 +52,11 @@ fn main() -> ExitCode {
             dry_run,
             only_run,
             threads,
+            sets,
         } => softjam_cli::pipeline::run(
             &file,
             out.as_deref(),
+            &sets,
             softjam_cli::pipeline::RunOptions {
                 dry_run,
                 only_run,
