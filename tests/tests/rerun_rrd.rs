@@ -24,6 +24,10 @@ fn rerun(args: &[&str], rrd: &Path) -> (bool, String) {
 fn check(rrd: &Path, want: &[(&str, &str)]) {
     let (ok, v) = rerun(&["rrd", "verify"], rrd);
     assert!(ok && v.contains("1 file verified"), "verify: {v}");
+    check_print(rrd, want);
+}
+
+fn check_print(rrd: &Path, want: &[(&str, &str)]) {
     let (ok, p) = rerun(&["rrd", "print"], rrd);
     assert!(ok, "print: {p}");
     for (entity, component) in want {
@@ -87,6 +91,63 @@ fn the_live_mirror_and_the_viewer_of_a_recording_save_rrd_files_rerun_reads() {
             ("/fields/chi_abs_dV_dt", "Points2D:positions"),
             ("/displacements", "Arrows2D:vectors"),
             ("/diagnostics/v_max", "Scalars:scalars"),
+        ],
+    );
+}
+
+#[test]
+fn the_live_mirror_streams_to_a_running_rerun_over_grpc() {
+    let Some(exe) = std::env::var_os("SOFTJAM_RERUN") else {
+        eprintln!("skipped: SOFTJAM_RERUN is not set (scripts/test installs rerun-sdk into its venv and sets it)");
+        return;
+    };
+    let dir = temp_dir("grpc");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port");
+    let got = dir.join("got.rrd");
+    // `rerun --port P --save F` is Rerun's headless receiver: it saves what SDKs send it.
+    let mut server = Command::new(&exe)
+        .args(["--port", &port.to_string(), "--save"])
+        .arg(&got)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("rerun server");
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let listening = (0..100).any(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
+    });
+    assert!(listening, "rerun did not listen on {port}");
+    let o = Command::new(binary("softjam-sim"))
+        .args([
+            "run",
+            "--quiet",
+            "--n",
+            "512",
+            "--t-end",
+            "10",
+            "--rerun-connect",
+            &url,
+        ])
+        .output()
+        .expect("run");
+    // Ctrl-C makes the receiver finish its file.
+    let _ = Command::new("kill")
+        .args(["-INT", &server.id().to_string()])
+        .status();
+    let _ = server.wait();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Rerun's receiver writes no RRD footer when it is interrupted (`rrd verify` then says
+    // "Missing RRD footer"), so only the content is checked here.
+    check_print(
+        &got,
+        &[
+            ("/particles", "Points2D:positions"),
+            ("/particles", "Points2D:radii"),
+            ("/diagnostics/v_rms", "Scalars:scalars"),
         ],
     );
 }
