@@ -116,8 +116,19 @@ pub fn lines(area: &Area, ax: &Axes, series: &[Series2], marks: bool) -> Result<
                 }
             }
             if n > 1 || pts.first().is_some_and(|s| !s.0.is_empty()) {
+                // On log-log axes a decay leaves the lower left free, a growth the upper left.
+                let falls = pts
+                    .iter()
+                    .find(|s| s.1.len() > 1)
+                    .is_some_and(|s| s.1[0].1 > s.1[s.1.len() - 1].1);
+                let at = match (ax.log_x && ax.log_y, falls) {
+                    (true, true) => SeriesLabelPosition::LowerLeft,
+                    (true, false) => SeriesLabelPosition::UpperLeft,
+                    _ => SeriesLabelPosition::UpperRight,
+                };
                 chart
                     .configure_series_labels()
+                    .position(at)
                     .background_style(WHITE.mix(0.8))
                     .border_style(BLACK)
                     .draw()
