@@ -894,9 +894,16 @@ fn intermittency_dim<const D: usize>(ctx: &Ctx, a: &IntermittencyArgs) -> Result
 
 /// Every analysis the recording supports, with default parameters.
 pub fn all(c: &Common) -> Result<()> {
+    let r = Replay::open(&c.input)?;
+    let l = r.header().box_side;
+    let has_tracers = !r.header().tracer_ids.is_empty();
+    let t_last = r.stats()?.t_last;
+    drop(r);
+    // The power law starts at t ≈ 10; a shorter recording is fitted over its last decade.
+    let fit_min = if t_last > 100.0 { 10.0 } else { t_last / 10.0 };
     decay(&DecayArgs {
         common: c.clone(),
-        fit_min: 10.0,
+        fit_min,
         fit_max: None,
     })?;
     speeds(&SpeedsArgs {
@@ -908,10 +915,6 @@ pub fn all(c: &Common) -> Result<()> {
         fraction: 0.1,
         radius: 3.0,
     })?;
-    let r = Replay::open(&c.input)?;
-    let l = r.header().box_side;
-    let has_tracers = !r.header().tracer_ids.is_empty();
-    drop(r);
     let r_max = 50f64.min(0.45 * l).floor();
     correlate(&CorrelateArgs {
         common: c.clone(),
