@@ -247,15 +247,9 @@ impl Replay {
         &self,
     ) -> Result<impl Iterator<Item = Result<Frame<D>, ReplayError>> + '_, ReplayError> {
         self.check_dim::<D>()?;
-        let p = self.path.display().to_string();
-        Ok(self.topic::<wire::Frame>(topics::FRAMES)?.map(move |w| {
-            let w = w?;
-            convert::frame_from_wire::<D>(&w, &self.header.radii).map_err(|source| {
-                ReplayError::Wire {
-                    path: p.clone(),
-                    source,
-                }
-            })
+        Ok(self.raw(|t| t == topics::FRAMES)?.map(move |m| {
+            let (_, h, data) = m?;
+            self.decode_frame::<D>(&data, h.log_time)
         }))
     }
 
@@ -304,11 +298,22 @@ impl Replay {
             self.missing(topics::FRAMES, " (the run's schedule recorded no frames)")
         })?;
         self.check_dim::<D>()?;
-        let w = wire::Frame::decode(s.data.as_slice())
-            .map_err(|e| self.decode_err(topics::FRAMES, s.log_time, e))?;
-        convert::frame_from_wire::<D>(&w, &self.header.radii).map_err(|source| ReplayError::Wire {
-            path: self.path.display().to_string(),
-            source,
+        self.decode_frame::<D>(&s.data, s.log_time)
+    }
+
+    /// One /frames message into a `Frame` (softjam_schema::fast_frame).
+    fn decode_frame<const D: usize>(
+        &self,
+        data: &[u8],
+        log_time: u64,
+    ) -> Result<Frame<D>, ReplayError> {
+        use softjam_schema::fast_frame::{frame_from_bytes, FrameError};
+        frame_from_bytes::<D>(data, &self.header.radii).map_err(|e| match e {
+            FrameError::Decode(e) => self.decode_err(topics::FRAMES, log_time, e),
+            FrameError::Wire(source) => ReplayError::Wire {
+                path: self.path.display().to_string(),
+                source,
+            },
         })
     }
 

@@ -1,0 +1,247 @@
+//! `softjam.v1.Frame` decoded straight into the application `Frame`: one pass over each packed
+//! array, from the message bytes into `[f64; D]` rows, instead of prost's flat `Vec`s and a
+//! second copy. Replay of frames is the analyses' inner loop. An encoding softjam never writes
+//! (a repeated field not packed) goes through prost instead, so every valid message decodes.
+
+use crate::{convert, wire, WireError};
+use prost::Message;
+use softjam_core::{Frame, Vector};
+
+fn varint(b: &[u8], at: &mut usize) -> Option<u64> {
+    let mut v = 0u64;
+    for shift in (0..64).step_by(7) {
+        let byte = *b.get(*at)?;
+        *at += 1;
+        v |= u64::from(byte & 0x7f) << shift;
+        if byte < 0x80 {
+            return Some(v);
+        }
+    }
+    None
+}
+
+fn fixed64(b: &[u8], at: &mut usize) -> Option<u64> {
+    let s = b.get(*at..*at + 8)?;
+    *at += 8;
+    let mut a = [0u8; 8];
+    a.copy_from_slice(s);
+    Some(u64::from_le_bytes(a))
+}
+
+fn rows_f64<const D: usize>(s: &[u8]) -> Option<Vec<Vector<D>>> {
+    if s.len() % (8 * D) != 0 {
+        return None;
+    }
+    Some(
+        s.chunks_exact(8 * D)
+            .map(|c| {
+                std::array::from_fn(|k| {
+                    let mut a = [0u8; 8];
+                    a.copy_from_slice(&c[8 * k..8 * k + 8]);
+                    f64::from_le_bytes(a)
+                })
+            })
+            .collect(),
+    )
+}
+
+fn rows_f32<const D: usize>(s: &[u8]) -> Option<Vec<Vector<D>>> {
+    if s.len() % (4 * D) != 0 {
+        return None;
+    }
+    Some(
+        s.chunks_exact(4 * D)
+            .map(|c| {
+                std::array::from_fn(|k| {
+                    let mut a = [0u8; 4];
+                    a.copy_from_slice(&c[4 * k..4 * k + 4]);
+                    f64::from(f32::from_le_bytes(a))
+                })
+            })
+            .collect(),
+    )
+}
+
+fn rows_sint32<const D: usize>(s: &[u8], n: usize) -> Option<Vec<[i32; D]>> {
+    let mut out = Vec::with_capacity(n);
+    let mut at = 0;
+    while at < s.len() {
+        let mut row = [0i32; D];
+        for r in row.iter_mut() {
+            // Image counts are small: nearly always one byte.
+            let v = match s.get(at) {
+                Some(&b) if b < 0x80 => {
+                    at += 1;
+                    u32::from(b)
+                }
+                _ => u32::try_from(varint(s, &mut at)?).ok()?,
+            };
+            *r = ((v >> 1) as i32) ^ -((v & 1) as i32);
+        }
+        out.push(row);
+    }
+    Some(out)
+}
+
+struct Parts<'a> {
+    step: u64,
+    t: f64,
+    dim: u32,
+    box_side: f64,
+    positions: &'a [u8],
+    images: &'a [u8],
+    velocities: &'a [u8],
+    velocities_f32: &'a [u8],
+}
+
+/// The fields of a Frame message, or None for anything but softjam's own encoding.
+fn parts(b: &[u8]) -> Option<Parts<'_>> {
+    let mut p = Parts {
+        step: 0,
+        t: 0.0,
+        dim: 0,
+        box_side: 0.0,
+        positions: &[],
+        images: &[],
+        velocities: &[],
+        velocities_f32: &[],
+    };
+    let mut at = 0;
+    while at < b.len() {
+        let key = varint(b, &mut at)?;
+        let (field, wire_type) = (key >> 3, key & 7);
+        match (field, wire_type) {
+            (1, 0) => p.step = varint(b, &mut at)?,
+            (2, 1) => p.t = f64::from_bits(fixed64(b, &mut at)?),
+            (3, 0) => p.dim = u32::try_from(varint(b, &mut at)?).ok()?,
+            (4, 1) => p.box_side = f64::from_bits(fixed64(b, &mut at)?),
+            (5..=9, 2) => {
+                let len = usize::try_from(varint(b, &mut at)?).ok()?;
+                let s = b.get(at..at.checked_add(len)?)?;
+                at += len;
+                match field {
+                    5 => p.positions = s,
+                    6 => p.images = s,
+                    7 => p.velocities = s,
+                    8 => p.velocities_f32 = s,
+                    _ => {}
+                }
+            }
+            // Another wire type for a known field (e.g. unpacked): let prost handle it.
+            _ => return None,
+        }
+    }
+    Some(p)
+}
+
+/// Decodes a Frame message into the application type (N from `radii`).
+pub fn frame_from_bytes<const D: usize>(
+    data: &[u8],
+    radii: &[f64],
+) -> Result<Frame<D>, FrameError> {
+    let n = radii.len();
+    let fast = parts(data).and_then(|p| {
+        if p.dim as usize != D {
+            return Some(Err(WireError::Dimension {
+                what: "frame",
+                expected: D,
+                found: p.dim,
+            }));
+        }
+        let positions = rows_f64::<D>(p.positions)?;
+        let images = rows_sint32::<D>(p.images, n)?;
+        let velocities = if p.velocities_f32.is_empty() {
+            rows_f64::<D>(p.velocities)?
+        } else {
+            rows_f32::<D>(p.velocities_f32)?
+        };
+        for (what, len) in [
+            ("frame positions", positions.len()),
+            ("frame images", images.len()),
+            ("frame velocities", velocities.len()),
+        ] {
+            if len != n {
+                return Some(Err(WireError::Length {
+                    what,
+                    expected: n * D,
+                    found: len * D,
+                }));
+            }
+        }
+        Some(Ok(Frame {
+            step: p.step,
+            t: p.t,
+            box_side: p.box_side,
+            radii: radii.to_vec(),
+            positions,
+            images,
+            velocities,
+        }))
+    });
+    match fast {
+        Some(r) => r.map_err(FrameError::Wire),
+        None => {
+            let w = wire::Frame::decode(data).map_err(FrameError::Decode)?;
+            convert::frame_from_wire::<D>(&w, radii).map_err(FrameError::Wire)
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum FrameError {
+    #[error(transparent)]
+    Decode(prost::DecodeError),
+    #[error(transparent)]
+    Wire(WireError),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame() -> Frame<2> {
+        Frame {
+            step: 7,
+            t: 1.25,
+            box_side: 10.0,
+            radii: vec![1.0, 1.4, 1.0],
+            positions: vec![[0.5, 9.9], [3.0, 4.0], [7.25, 0.0]],
+            images: vec![[0, -1], [300, -70000], [-1, 2]],
+            velocities: vec![[1e-3, -2e-7], [0.0, 5.0], [-1.0, 1e300]],
+        }
+    }
+
+    #[test]
+    fn the_fast_decoder_equals_prost_and_handles_what_prost_handles() {
+        let f = frame();
+        for f32_vel in [false, true] {
+            let bytes = convert::frame_to_wire(&f, f32_vel, None).encode_to_vec();
+            let slow = convert::frame_from_wire::<2>(
+                &wire::Frame::decode(bytes.as_slice()).expect("prost"),
+                &f.radii,
+            )
+            .expect("slow");
+            assert_eq!(frame_from_bytes::<2>(&bytes, &f.radii).expect("fast"), slow);
+        }
+        // Unpacked repeated fields (valid protobuf softjam never writes) go through prost.
+        let mut b = Vec::new();
+        prost::encoding::uint64::encode(1, &7, &mut b);
+        prost::encoding::uint32::encode(3, &2, &mut b);
+        for x in [1.0f64, 2.0] {
+            prost::encoding::double::encode(5, &x, &mut b);
+        }
+        for x in [0i32, 0] {
+            prost::encoding::sint32::encode(6, &x, &mut b);
+        }
+        for x in [0.5f64, 0.25] {
+            prost::encoding::double::encode(7, &x, &mut b);
+        }
+        let g = frame_from_bytes::<2>(&b, &[1.0]).expect("unpacked");
+        assert_eq!((g.positions[0], g.velocities[0]), ([1.0, 2.0], [0.5, 0.25]));
+        // Wrong dimension and wrong N are errors, not panics; so is garbage.
+        let bytes = convert::frame_to_wire(&f, false, None).encode_to_vec();
+        assert!(frame_from_bytes::<3>(&bytes, &f.radii).is_err());
+        assert!(frame_from_bytes::<2>(&bytes, &[1.0]).is_err());
+        assert!(frame_from_bytes::<2>(&bytes[..bytes.len() - 3], &f.radii).is_err());
+    }
+}
