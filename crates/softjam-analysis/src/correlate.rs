@@ -199,50 +199,34 @@ pub fn pair_histogram<const D: usize>(
     (c, s)
 }
 
-/// C_k = (G_k − p²)/(p − p²) with G_k = (hot–hot pairs)/(all pairs) in bin k and p the mean
-/// of χ; NaN for empty bins. `all` is the ordered-pair histogram of every particle.
-pub fn threshold_correlation<const D: usize>(
-    pos: &[Vector<D>],
-    chi: &[u8],
-    bx: &PeriodicBox<D>,
-    r_max: f64,
-    dr: f64,
-    all: &[u64],
-) -> Vec<f64> {
-    let hot: Vec<Vector<D>> = pos
-        .iter()
+/// The positions of the particles flagged in χ.
+fn hot<const D: usize>(pos: &[Vector<D>], chi: &[u8]) -> Vec<Vector<D>> {
+    pos.iter()
         .zip(chi)
         .filter(|(_, &c)| c == 1)
         .map(|(x, _)| *x)
-        .collect();
-    let p = hot.len() as f64 / pos.len() as f64;
-    let (hh, _) = pair_histogram(&hot, bx, r_max, dr, None);
+        .collect()
+}
+
+/// C_k = (G_k − p²)/(p − p²) with G_k = hot_k / all_k; NaN for empty bins.
+fn chi_c(all: &[u64], hot: &[f64], p: f64) -> Vec<f64> {
     all.iter()
-        .zip(&hh)
+        .zip(hot)
         .map(|(&a, &h)| {
             if a == 0 || p <= 0.0 || p >= 1.0 {
                 f64::NAN
             } else {
-                (h as f64 / a as f64 - p * p) / (p - p * p)
+                (h / a as f64 - p * p) / (p - p * p)
             }
         })
         .collect()
 }
 
-/// Normalised correlation of fluctuations of q: Σ δq_i δq_j / (pairs · ⟨δq²⟩) per bin.
-pub fn value_correlation<const D: usize>(
-    pos: &[Vector<D>],
-    q: &[f64],
-    bx: &PeriodicBox<D>,
-    r_max: f64,
-    dr: f64,
-) -> Vec<f64> {
-    let mean = q.iter().sum::<f64>() / q.len() as f64;
-    let dq: Vec<f64> = q.iter().map(|v| v - mean).collect();
-    let var = dq.iter().map(|v| v * v).sum::<f64>() / q.len() as f64;
-    let (c, s) = pair_histogram(pos, bx, r_max, dr, Some(&dq));
-    c.iter()
-        .zip(&s)
+/// Σ δq_i δq_j / (pairs · ⟨δq²⟩) per bin; NaN for empty bins.
+fn value_c(pairs: &[u64], sums: &[f64], var: f64) -> Vec<f64> {
+    pairs
+        .iter()
+        .zip(sums)
         .map(|(&n, &w)| {
             if n == 0 || var == 0.0 {
                 f64::NAN
@@ -251,6 +235,23 @@ pub fn value_correlation<const D: usize>(
             }
         })
         .collect()
+}
+
+/// C_k of a threshold field by exact counting, given the ordered-pair histogram `all` of
+/// every particle.
+pub fn threshold_correlation<const D: usize>(
+    pos: &[Vector<D>],
+    chi: &[u8],
+    bx: &PeriodicBox<D>,
+    r_max: f64,
+    dr: f64,
+    all: &[u64],
+) -> Vec<f64> {
+    let h = hot(pos, chi);
+    let p = h.len() as f64 / pos.len() as f64;
+    let (hh, _) = pair_histogram(&h, bx, r_max, dr, None);
+    let hh: Vec<f64> = hh.into_iter().map(|c| c as f64).collect();
+    chi_c(all, &hh, p)
 }
 
 /// l*: the first non-empty bin (increasing r) with C below `threshold`, linearly interpolated
@@ -325,13 +326,7 @@ pub fn correlations<const D: usize>(
     let hot_pairs: Vec<Vec<f64>> = chis
         .iter()
         .map(|chi| {
-            let hot: Vec<Vector<D>> = pos
-                .iter()
-                .zip(chi)
-                .filter(|(_, &c)| c == 1)
-                .map(|(x, _)| *x)
-                .collect();
-            pair_histogram(&hot, bx, r_max, dr, None)
+            pair_histogram(&hot(pos, chi), bx, r_max, dr, None)
                 .0
                 .into_iter()
                 .map(|c| c as f64)
@@ -353,31 +348,8 @@ pub fn correlations<const D: usize>(
     let chi = chis
         .iter()
         .zip(&hot_pairs)
-        .map(|(c, h)| {
-            let p = c.iter().filter(|&&x| x == 1).count() as f64 / n;
-            pairs
-                .iter()
-                .zip(h)
-                .map(|(&a, &hh)| {
-                    if a == 0 || p <= 0.0 || p >= 1.0 {
-                        f64::NAN
-                    } else {
-                        (hh / a as f64 - p * p) / (p - p * p)
-                    }
-                })
-                .collect()
-        })
+        .map(|(c, h)| chi_c(&pairs, h, c.iter().filter(|&&x| x == 1).count() as f64 / n))
         .collect();
-    let value = pairs
-        .iter()
-        .zip(&qq)
-        .map(|(&c, &w)| {
-            if c == 0 || var == 0.0 {
-                f64::NAN
-            } else {
-                w / c as f64 / var
-            }
-        })
-        .collect();
+    let value = value_c(&pairs, &qq, var);
     Correlations { pairs, chi, value }
 }

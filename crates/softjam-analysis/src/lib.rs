@@ -9,6 +9,7 @@ pub mod grid;
 pub mod msd;
 pub mod nonaffine;
 pub mod speeds;
+pub mod synthetic;
 pub mod table;
 pub mod threshold;
 

@@ -294,24 +294,7 @@ fn the_fft_grid_gives_the_exact_correlations_within_1e_3() {
     let n = 100_000;
     let l = (n as f64 / 0.19).sqrt();
     let pos = points(n, l, 5);
-    let modes: Vec<(f64, f64, f64)> = (0..12)
-        .map(|k| {
-            let a = uniform(9, Purpose::ThermalNoise, 0, 3 * k) * std::f64::consts::TAU;
-            let m = 2.0 + (uniform(9, Purpose::ThermalNoise, 0, 3 * k + 1) * 4.0).floor();
-            let ph = uniform(9, Purpose::ThermalNoise, 0, 3 * k + 2) * std::f64::consts::TAU;
-            let kk = std::f64::consts::TAU * m / l;
-            (kk * a.cos(), kk * a.sin(), ph)
-        })
-        .collect();
-    let f: Vec<f64> = pos
-        .iter()
-        .map(|x| {
-            modes
-                .iter()
-                .map(|(kx, ky, ph)| (kx * x[0] + ky * x[1] + ph).cos())
-                .sum()
-        })
-        .collect();
+    let f = softjam_analysis::synthetic::smooth_field(&pos, l, 9, 12, 2.0, 4.0);
     let chis = vec![
         threshold(&f, 0.1),
         threshold(&f.iter().map(|v| -v).collect::<Vec<_>>(), 0.2),

@@ -60,27 +60,7 @@ pub fn main(a: &Args) -> Result<()> {
     let d = d?;
     // A χ with structure, as in an aged run: the top 10 % of a smooth random field of
     // wavelengths L/50 .. L/10 (D² of random velocities would give C ≈ 0 at every r).
-    let modes: Vec<(f64, f64, f64)> = (0..16u64)
-        .map(|k| {
-            let u = |j| uniform(4, Purpose::ThermalNoise, 1, 3 * k + j);
-            let (ang, m, ph) = (
-                u(0) * std::f64::consts::TAU,
-                10.0 + (u(1) * 40.0).floor(),
-                u(2) * std::f64::consts::TAU,
-            );
-            let kk = std::f64::consts::TAU * m / l;
-            (kk * ang.cos(), kk * ang.sin(), ph)
-        })
-        .collect();
-    let field: Vec<f64> = pos
-        .iter()
-        .map(|x| {
-            modes
-                .iter()
-                .map(|(kx, ky, ph)| (kx * x[0] + ky * x[1] + ph).cos())
-                .sum()
-        })
-        .collect();
+    let field = softjam_analysis::synthetic::smooth_field(&pos, l, 4, 16, 10.0, 40.0);
     let chis = vec![threshold(&field, 0.1), threshold(&d, 0.1)];
     let hybrid = Method::Hybrid {
         split: SPLIT,

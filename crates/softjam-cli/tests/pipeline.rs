@@ -1,5 +1,8 @@
 //! `softjam-pipeline`: runs what is missing and nothing else, and reproduces tables exactly.
 
+mod common;
+
+use common::files;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -24,25 +27,6 @@ fn dir() -> PathBuf {
 const BASE: &str = "version = 1\nname = \"t\"\n[run]\nn = 1024\nt_end = 30.0\n[run.frames]\nper_decade = 3\n[sweep]\nphi = [0.85, 0.95]\n\
 [[analysis]]\nkind = \"decay\"\nargs = [\"--fit-min\", \"2\"]\n[[analysis]]\nkind = \"msd\"\n\
 [[figure]]\nname = \"decay\"\nkind = \"decay\"\n[[figure]]\nname = \"msd\"\nkind = \"msd\"\n";
-
-fn files(root: &Path) -> Vec<PathBuf> {
-    let mut v = Vec::new();
-    for sub in ["tables", "figures"] {
-        let mut stack = vec![root.join(sub)];
-        while let Some(d) = stack.pop() {
-            for e in std::fs::read_dir(&d).expect("dir").flatten() {
-                let p = e.path();
-                if p.is_dir() {
-                    stack.push(p);
-                } else {
-                    v.push(p.strip_prefix(root).expect("inside").to_path_buf());
-                }
-            }
-        }
-    }
-    v.sort();
-    v
-}
 
 #[test]
 fn reruns_only_what_changed_and_reproduces_bytes() {

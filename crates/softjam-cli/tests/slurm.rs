@@ -2,6 +2,8 @@
 //! small sweep submitted as a job array plus a dependent analyses job gives the same tables and
 //! figures, byte for byte, as `softjam-pipeline run` on this machine.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -22,24 +24,15 @@ fn slurm_ready() -> bool {
         })
 }
 
+/// The tables and figures under `root` with their bytes.
 fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
-    let mut v = Vec::new();
-    for sub in ["tables", "figures"] {
-        let mut stack = vec![root.join(sub)];
-        while let Some(d) = stack.pop() {
-            for e in std::fs::read_dir(&d).expect("dir").flatten() {
-                let p = e.path();
-                if p.is_dir() {
-                    stack.push(p);
-                } else {
-                    let rel = p.strip_prefix(root).expect("inside").to_path_buf();
-                    v.push((rel, std::fs::read(&p).expect("read")));
-                }
-            }
-        }
-    }
-    v.sort();
-    v
+    common::files(root)
+        .into_iter()
+        .map(|p| {
+            let bytes = std::fs::read(root.join(&p)).expect("read");
+            (p, bytes)
+        })
+        .collect()
 }
 
 #[test]
