@@ -2,6 +2,7 @@
 //! mirror of `softjam-sim run --rerun-save` and `softjam-analyze view --rerun-save`.
 
 use softjam_tests::{binary, temp_dir};
+use std::os::unix::process::CommandExt;
 use std::path::Path;
 use std::process::Command;
 
@@ -107,20 +108,31 @@ fn the_live_mirror_streams_to_a_running_rerun_over_grpc() {
         .map(|a| a.port())
         .expect("a free port");
     let got = dir.join("got.rrd");
-    // `rerun --port P --save F` is Rerun's headless receiver: it saves what SDKs send it.
+    // `rerun --port P --save F` is Rerun's headless receiver: it saves what SDKs send it. The
+    // venv's `rerun` is a Python wrapper around the real binary, so the receiver gets its own
+    // process group, which is killed as a whole at the end.
     let mut server = Command::new(&exe)
         .args(["--port", &port.to_string(), "--save"])
         .arg(&got)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
+        .process_group(0)
         .spawn()
         .expect("rerun server");
+    let group = format!("-{}", server.id());
+    let stop = |server: &mut std::process::Child| {
+        let _ = Command::new("kill").args(["-KILL", "--", &group]).status();
+        let _ = server.wait();
+    };
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
     let listening = (0..100).any(|_| {
         std::thread::sleep(std::time::Duration::from_millis(100));
         std::net::TcpStream::connect(("127.0.0.1", port)).is_ok()
     });
-    assert!(listening, "rerun did not listen on {port}");
+    if !listening {
+        stop(&mut server);
+        panic!("rerun did not listen on {port}");
+    }
     let o = Command::new(binary("softjam-sim"))
         .args([
             "run",
@@ -134,11 +146,15 @@ fn the_live_mirror_streams_to_a_running_rerun_over_grpc() {
         ])
         .output()
         .expect("run");
-    // Ctrl-C makes the receiver finish its file.
-    let _ = Command::new("kill")
-        .args(["-INT", &server.id().to_string()])
-        .status();
-    let _ = server.wait();
+    // The receiver writes as data arrives; give it a moment to write the last of it.
+    let arrived = (0..50).any(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(200));
+        rerun(&["rrd", "print"], &got)
+            .1
+            .contains("/diagnostics/v_rms")
+    });
+    stop(&mut server);
+    assert!(arrived, "nothing arrived at the receiver in 10 s");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Rerun's receiver writes no RRD footer when it is interrupted (`rrd verify` then says
     // "Missing RRD footer"), so only the content is checked here.
