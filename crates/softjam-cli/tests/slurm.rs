@@ -47,7 +47,10 @@ fn a_slurm_job_array_gives_the_tables_of_a_local_run() {
     std::fs::write(&file, SWEEP).expect("write");
     let exe = env!("CARGO_BIN_EXE_softjam-pipeline");
     let via = d.join("slurm-out");
-    let o = Command::new(exe)
+    // `timeout`: a job that never leaves the queue fails the test instead of hanging CI.
+    let o = Command::new("timeout")
+        .arg("600")
+        .arg(exe)
         .args(["slurm", "--submit", "--wait", "--cpus-per-task", "1"])
         .arg(&file)
         .arg("--out")
