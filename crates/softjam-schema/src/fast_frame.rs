@@ -148,13 +148,23 @@ pub fn frame_from_bytes<const D: usize>(
                 found: p.dim,
             }));
         }
-        let positions = rows_f64::<D>(p.positions)?;
-        let images = rows_sint32::<D>(p.images, n)?;
-        let velocities = if p.velocities_f32.is_empty() {
-            rows_f64::<D>(p.velocities)?
-        } else {
-            rows_f32::<D>(p.velocities_f32)?
-        };
+        // The three arrays are independent: decode them on two threads.
+        let ((positions, velocities), images) = rayon::join(
+            || {
+                rayon::join(
+                    || rows_f64::<D>(p.positions),
+                    || {
+                        if p.velocities_f32.is_empty() {
+                            rows_f64::<D>(p.velocities)
+                        } else {
+                            rows_f32::<D>(p.velocities_f32)
+                        }
+                    },
+                )
+            },
+            || rows_sint32::<D>(p.images, n),
+        );
+        let (positions, velocities, images) = (positions?, velocities?, images?);
         for (what, len) in [
             ("frame positions", positions.len()),
             ("frame images", images.len()),
