@@ -302,7 +302,84 @@ pub struct Correlations {
     pub value: Vec<f64>,
 }
 
-/// C(r) of each χ in `chis` and of the fluctuations of `q`, per bin [k·dr, (k+1)·dr) to r_max.
+/// The correlators of one box: for `Method::Hybrid` the FFT grid and its bin table are built
+/// once here and serve every frame.
+pub struct Correlator<const D: usize> {
+    bx: PeriodicBox<D>,
+    r_max: f64,
+    dr: f64,
+    bins: usize,
+    split_bins: usize,
+    grid: Option<(crate::grid::Grid2, Vec<(usize, usize, f64)>)>,
+}
+
+impl<const D: usize> Correlator<D> {
+    pub fn new(bx: PeriodicBox<D>, r_max: f64, dr: f64, method: Method) -> Self {
+        let bins = (r_max / dr).ceil() as usize;
+        let (split_bins, grid) = match method {
+            Method::Hybrid { split, cell } if D == 2 => {
+                let k = ((split / dr).ceil() as usize).clamp(1, bins);
+                let grid = (k < bins).then(|| {
+                    let g = crate::grid::Grid2::new(bx.side(), cell);
+                    let table = g.bin_table(dr, k, bins);
+                    (g, table)
+                });
+                (k, grid)
+            }
+            _ => (bins, None),
+        };
+        Correlator {
+            bx,
+            r_max,
+            dr,
+            bins,
+            split_bins,
+            grid,
+        }
+    }
+
+    /// C(r) of each χ in `chis` and of the fluctuations of `q`, per bin [k·dr, (k+1)·dr) to
+    /// r_max.
+    pub fn run(&self, pos: &[Vector<D>], chis: &[Vec<u8>], q: &[f64]) -> Correlations {
+        let (bx, dr) = (&self.bx, self.dr);
+        let n = pos.len() as f64;
+        let mean = q.iter().sum::<f64>() / n;
+        let dq: Vec<f64> = q.iter().map(|v| v - mean).collect();
+        let var = dq.iter().map(|v| v * v).sum::<f64>() / n;
+        let r_exact = self.split_bins as f64 * dr;
+        let (mut pairs, mut qq) = pair_histogram(pos, bx, r_exact, dr, Some(&dq));
+        let hot_pairs: Vec<Vec<f64>> = chis
+            .iter()
+            .map(|chi| {
+                pair_histogram(&hot(pos, chi), bx, self.r_max, dr, None)
+                    .0
+                    .into_iter()
+                    .map(|c| c as f64)
+                    .collect()
+            })
+            .collect();
+        if let Some((g, table)) = &self.grid {
+            let p2: Vec<[f64; 2]> = pos.iter().map(|x| [x[0], x[1]]).collect();
+            let out = self.bins - self.split_bins;
+            let ones = vec![1.0; pos.len()];
+            pairs.extend(
+                g.pair_sums(&p2, &ones, table, out)
+                    .into_iter()
+                    .map(|c| c.round().max(0.0) as u64),
+            );
+            qq.extend(g.pair_sums(&p2, &dq, table, out));
+        }
+        let chi = chis
+            .iter()
+            .zip(&hot_pairs)
+            .map(|(c, h)| chi_c(&pairs, h, c.iter().filter(|&&x| x == 1).count() as f64 / n))
+            .collect();
+        let value = value_c(&pairs, &qq, var);
+        Correlations { pairs, chi, value }
+    }
+}
+
+/// One frame's correlators (see [`Correlator`], which keeps the grid for many frames).
 pub fn correlations<const D: usize>(
     pos: &[Vector<D>],
     bx: &PeriodicBox<D>,
@@ -312,44 +389,5 @@ pub fn correlations<const D: usize>(
     q: &[f64],
     method: Method,
 ) -> Correlations {
-    let bins = (r_max / dr).ceil() as usize;
-    let split_bins = match method {
-        Method::Hybrid { split, .. } if D == 2 => ((split / dr).ceil() as usize).clamp(1, bins),
-        _ => bins,
-    };
-    let n = pos.len() as f64;
-    let mean = q.iter().sum::<f64>() / n;
-    let dq: Vec<f64> = q.iter().map(|v| v - mean).collect();
-    let var = dq.iter().map(|v| v * v).sum::<f64>() / n;
-    let r_exact = split_bins as f64 * dr;
-    let (mut pairs, mut qq) = pair_histogram(pos, bx, r_exact, dr, Some(&dq));
-    let hot_pairs: Vec<Vec<f64>> = chis
-        .iter()
-        .map(|chi| {
-            pair_histogram(&hot(pos, chi), bx, r_max, dr, None)
-                .0
-                .into_iter()
-                .map(|c| c as f64)
-                .collect()
-        })
-        .collect();
-    if let (Method::Hybrid { cell, .. }, true) = (method, split_bins < bins) {
-        let p2: Vec<[f64; 2]> = pos.iter().map(|x| [x[0], x[1]]).collect();
-        let g = crate::grid::Grid2::new(&p2, bx.side(), cell);
-        let table = g.bin_table(dr, split_bins, bins);
-        let ones = vec![1.0; pos.len()];
-        pairs.extend(
-            g.pair_sums(&ones, &table, bins - split_bins)
-                .into_iter()
-                .map(|c| c.round().max(0.0) as u64),
-        );
-        qq.extend(g.pair_sums(&dq, &table, bins - split_bins));
-    }
-    let chi = chis
-        .iter()
-        .zip(&hot_pairs)
-        .map(|(c, h)| chi_c(&pairs, h, c.iter().filter(|&&x| x == 1).count() as f64 / n))
-        .collect();
-    let value = value_c(&pairs, &qq, var);
-    Correlations { pairs, chi, value }
+    Correlator::new(*bx, r_max, dr, method).run(pos, chis, q)
 }

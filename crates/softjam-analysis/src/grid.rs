@@ -31,23 +31,20 @@ pub fn smooth_size(target: usize) -> usize {
 pub struct Grid2 {
     m: usize,
     h: f64,
-    cell: Vec<usize>,
     fwd: Arc<dyn Fft<f64>>,
     inv: Arc<dyn Fft<f64>>,
 }
 
 impl Grid2 {
-    /// An M × M grid over a box of side `l` with cells no wider than `h_max`.
-    pub fn new(pos: &[[f64; 2]], l: f64, h_max: f64) -> Self {
+    /// An M × M grid over a box of side `l` with cells no wider than `h_max`; it serves every
+    /// frame of that box.
+    pub fn new(l: f64, h_max: f64) -> Self {
         let m = smooth_size((l / h_max).ceil() as usize);
         let h = l / m as f64;
-        let idx = |x: f64| ((x / h) as usize).min(m - 1);
-        let cell = pos.iter().map(|p| idx(p[1]) * m + idx(p[0])).collect();
         let mut planner = FftPlanner::new();
         Grid2 {
             m,
             h,
-            cell,
             fwd: planner.plan_fft_forward(m),
             inv: planner.plan_fft_inverse(m),
         }
@@ -138,12 +135,20 @@ impl Grid2 {
         table
     }
 
-    /// Σ_{i,j} w_i w_j over ordered pairs per bin of `table` (from [`Self::bin_table`]).
-    pub fn pair_sums(&self, w: &[f64], table: &[(usize, usize, f64)], out_bins: usize) -> Vec<f64> {
+    /// Σ_{i,j} w_i w_j over ordered pairs of the particles at `pos` per bin of `table` (from
+    /// [`Self::bin_table`]).
+    pub fn pair_sums(
+        &self,
+        pos: &[[f64; 2]],
+        w: &[f64],
+        table: &[(usize, usize, f64)],
+        out_bins: usize,
+    ) -> Vec<f64> {
         let m = self.m;
+        let idx = |x: f64| ((x / self.h) as usize).min(m - 1);
         let mut a = vec![Complex::new(0.0, 0.0); m * m];
-        for (&c, &x) in self.cell.iter().zip(w) {
-            a[c].re += x;
+        for (p, &x) in pos.iter().zip(w) {
+            a[idx(p[1]) * m + idx(p[0])].re += x;
         }
         let mut b = vec![Complex::new(0.0, 0.0); m * m];
         self.rows(&mut a, &self.fwd);
@@ -180,7 +185,7 @@ mod tests {
         let pos: Vec<[f64; 2]> = (0..400)
             .map(|i| [f64::from(i % 20) * 2.0 + 0.3, f64::from(i / 20) * 2.0 + 0.7])
             .collect();
-        let g = Grid2::new(&pos, l, 1.0);
+        let g = Grid2::new(l, 1.0);
         // Out to r = 15 every lag with |m| h + √2 h < 15 keeps all of its weight.
         let table = g.bin_table(1.0, 0, 15);
         let mut per_lag = std::collections::BTreeMap::<usize, f64>::new();
@@ -204,9 +209,9 @@ mod tests {
                 [u(0) * l, u(1) * l]
             })
             .collect();
-        let g = Grid2::new(&pos, l, 1.0);
+        let g = Grid2::new(l, 1.0);
         let w = vec![1.0; pos.len()];
-        let s = g.pair_sums(&w, &g.bin_table(1.0, 3, 19), 16);
+        let s = g.pair_sums(&pos, &w, &g.bin_table(1.0, 3, 19), 16);
         let bx = softjam_core::PeriodicBox::<2>::new(l);
         let (exact, _) = crate::correlate::pair_histogram(&pos, &bx, 19.0, 1.0, None);
         for k in 3..19 {

@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use polars::prelude::DataFrame;
-use softjam_analysis::correlate::{correlation_length, correlations, Method};
+use softjam_analysis::correlate::{correlation_length, Correlator, Method};
 use softjam_analysis::fit::power_law;
 use softjam_analysis::msd::AgingMsd;
 use softjam_analysis::nonaffine::{d2, energies_and_rates, neighbours_within};
@@ -517,6 +517,8 @@ fn correlate_dim<const D: usize>(ctx: &Ctx, a: &CorrelateArgs) -> Result<()> {
     let mut rows: [Vec<f64>; 6] = Default::default();
     let mut pairs: Vec<u64> = Vec::new();
     let mut ls: [Vec<f64>; 4] = Default::default();
+    // One correlator per box side (constant in a run): its FFT grid is built once.
+    let mut cors: Option<(f64, Correlator<D>)> = None;
     ctx.for_frames::<D>(|f| {
         let bx = PeriodicBox::<D>::new(f.box_side);
         let (s, d, _, r) = frame_fields(f, a.radius)?;
@@ -525,7 +527,12 @@ fn correlate_dim<const D: usize>(ctx: &Ctx, a: &CorrelateArgs) -> Result<()> {
             .iter()
             .map(|q| threshold(q, a.fraction))
             .collect();
-        let cor = correlations(&f.positions, &bx, a.r_max, a.dr, &chis, &s, method::<D>(a));
+        let correlator = match cors.take() {
+            Some((l, c)) if l == f.box_side => c,
+            _ => Correlator::new(bx, a.r_max, a.dr, method::<D>(a)),
+        };
+        let cor = correlator.run(&f.positions, &chis, &s);
+        cors = Some((f.box_side, correlator));
         let (all, c, cs) = (cor.pairs, cor.chi, cor.value);
         for k in 0..all.len() {
             rows[0].push(f.t);
