@@ -13,11 +13,20 @@ pub struct LogSpeedPdf {
     pub mode: f64,
 }
 
+/// |v_i| of every particle.
+pub fn magnitudes<const D: usize>(vel: &[[f64; D]]) -> Vec<f64> {
+    vel.iter().map(|v| softjam_core::dot(v, v).sqrt()).collect()
+}
+
 pub fn log_speed_pdf<const D: usize>(vel: &[[f64; D]], width: f64) -> LogSpeedPdf {
+    log_pdf(vel.iter().map(|v| softjam_core::dot(v, v).sqrt()), width)
+}
+
+/// The same from speeds already computed.
+pub fn log_pdf(speeds: impl IntoIterator<Item = f64>, width: f64) -> LogSpeedPdf {
     let mut h: std::collections::BTreeMap<i64, u64> = Default::default();
     let mut zero = 0;
-    for v in vel {
-        let s = softjam_core::dot(v, v).sqrt();
+    for s in speeds {
         if s > 0.0 && s.is_finite() {
             *h.entry((s.log10() / width).floor() as i64).or_default() += 1;
         } else {

@@ -7,7 +7,7 @@ use softjam_analysis::correlate::{correlation_length, Correlator, Method};
 use softjam_analysis::fit::power_law;
 use softjam_analysis::msd::AgingMsd;
 use softjam_analysis::nonaffine::{d2, energies_and_rates, neighbours_within};
-use softjam_analysis::speeds::log_speed_pdf;
+use softjam_analysis::speeds::{log_speed_pdf, magnitudes};
 use softjam_analysis::table::{col, frame, write};
 use softjam_analysis::threshold::threshold;
 use softjam_core::{Frame, PeriodicBox, Vector};
@@ -198,10 +198,6 @@ fn select_times(recorded: &[f64], asked: &[f64]) -> Result<Vec<f64>> {
     Ok(out)
 }
 
-fn speeds_of<const D: usize>(v: &[Vector<D>]) -> Vec<f64> {
-    v.iter().map(|x| softjam_core::dot(x, x).sqrt()).collect()
-}
-
 /// Per-particle fields of one frame: (speed, D², V_i, dV_i/dt).
 pub fn frame_fields<const D: usize>(
     f: &Frame<D>,
@@ -211,7 +207,7 @@ pub fn frame_fields<const D: usize>(
     let list = neighbours_within(&f.positions, &bx, radius)?;
     let d = d2(&f.positions, &f.velocities, &bx, &list);
     let (v, r) = energies_and_rates(&f.positions, &f.velocities, &f.radii, &bx)?;
-    Ok((speeds_of(&f.velocities), d, v, r))
+    Ok((magnitudes(&f.velocities), d, v, r))
 }
 
 // ---------------------------------------------------------------- decay

@@ -4,7 +4,7 @@
 use crate::figure::chart::{lines, Axes};
 use crate::figure::contour::segments;
 use crate::figure::maps::{arrows, discs, Window};
-use crate::figure::{columns, plot_err, read, save, thin, Area, FigureError, Series2};
+use crate::figure::{columns, plot_err, read, read_some, save, thin, Area, FigureError, Series2};
 use crate::plan::FigureItem;
 use plotters::prelude::*;
 use softjam_analysis::colour::{by_flag, by_log_speed, sequential};
@@ -171,12 +171,7 @@ fn fields_at(path: &Path, t: Option<f64>) -> Result<(f64, Vec<Vec<f64>>), Figure
         "chi_abs_dV_dt",
         "radius",
     ];
-    let mut c = read(path, &names)?;
-    let z = read(path, &["z"])
-        .ok()
-        .map(|mut v| v.remove(0))
-        .unwrap_or_default();
-    c.push(z);
+    let c = read_some(path, &names, &["z"])?;
     let times = &c[0];
     let last = times.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let at = match t {
@@ -221,12 +216,7 @@ fn maps(
     let w = Window::new(side, x, y, z, r, l);
     let pick = |col: &Vec<f64>| w.rows.iter().map(|&i| col[i]).collect::<Vec<f64>>();
     let speeds = pick(&c[3]);
-    let logs: Vec<f64> = c[3]
-        .iter()
-        .filter(|s| **s > 0.0)
-        .map(|s| s.log10())
-        .collect();
-    let mode = mode_of(&logs, 0.1);
+    let mode = softjam_analysis::speeds::log_pdf(c[3].iter().copied(), 0.1).mode;
     let flagged = |col: &Vec<f64>| {
         by_flag(
             &pick(col)
@@ -251,17 +241,6 @@ fn maps(
     })
 }
 
-/// log10 speed at the centre of the most populated bin of `width`.
-fn mode_of(logs: &[f64], width: f64) -> f64 {
-    let mut h = std::collections::BTreeMap::<i64, u64>::new();
-    for l in logs {
-        *h.entry((l / width).floor() as i64).or_default() += 1;
-    }
-    h.iter()
-        .max_by(|a, b| a.1.cmp(b.1).then(b.0.cmp(a.0)))
-        .map_or(f64::NAN, |(&k, _)| (k as f64 + 0.5) * width)
-}
-
 /// The displacement field between two frames as arrows, scaled so the 95th percentile is two
 /// length units long.
 fn displacement(
@@ -270,11 +249,12 @@ fn displacement(
     label: &str,
     window: Option<f64>,
 ) -> Result<(), FigureError> {
-    let c = read(path, &["x", "y", "dx", "dy", "t_from", "t_to", "radius"])?;
-    let z = read(path, &["z"])
-        .ok()
-        .map(|mut v| v.remove(0))
-        .unwrap_or_default();
+    let mut c = read_some(
+        path,
+        &["x", "y", "dx", "dy", "t_from", "t_to", "radius"],
+        &["z"],
+    )?;
+    let z = c.pop().unwrap_or_default();
     let l = box_side_of(&c[0], &c[1]).ceil();
     let side = window.unwrap_or(80.0).min(l);
     let w = Window::new(side, &c[0], &c[1], &z, &c[6], l);

@@ -45,7 +45,7 @@ fn view_dim<const D: usize>(r: &Replay, target: &Target, o: Options) -> Result<(
     scene::static_scene::<D>(&rec, h.box_side, &h.radii)?;
     if o.fields {
         for e in FIELDS {
-            radii::<D>(&rec, e, &h.radii)?;
+            scene::radii::<D>(&rec, e, &h.radii)?;
         }
     }
     let (rows, cut) = r.diagnostics(o.allow_truncated)?;
@@ -100,16 +100,6 @@ fn view_dim<const D: usize>(r: &Replay, target: &Target, o: Options) -> Result<(
 
 fn input_name(r: &Replay) -> String {
     r.path().display().to_string()
-}
-
-fn radii<const D: usize>(rec: &RecordingStream, entity: &str, radii: &[f64]) -> Result<()> {
-    let r = radii.iter().map(|&r| r as f32);
-    if D == 2 {
-        rec.log_static(entity, &rerun::Points2D::update_fields().with_radii(r))?;
-    } else {
-        rec.log_static(entity, &rerun::Points3D::update_fields().with_radii(r))?;
-    }
-    Ok(())
 }
 
 fn fields<const D: usize>(rec: &RecordingStream, f: &Frame<D>) -> Result<()> {

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use rerun::{RecordingStream, TimeColumn};
 use softjam_analysis::colour::{by_log_speed, by_log_value, by_top_fraction, Rgba};
 use softjam_analysis::nonaffine::{d2, energies_and_rates, neighbours_within};
-use softjam_analysis::speeds::log_speed_pdf;
+use softjam_analysis::speeds::{log_pdf, magnitudes};
 use softjam_core::{Diagnostics, Frame, PeriodicBox, Vector};
 
 pub const PARTICLES: &str = "particles";
@@ -38,22 +38,31 @@ fn f32s<const D: usize>(v: &[Vector<D>]) -> impl Iterator<Item = [f32; D]> + '_ 
     v.iter().map(|x| x.map(|c| c as f32))
 }
 
+/// True radii on a point entity, once and static (positions come per frame).
+pub fn radii<const D: usize>(rec: &RecordingStream, entity: &str, radii: &[f64]) -> Result<()> {
+    let r = radii.iter().map(|&r| r as f32);
+    if D == 2 {
+        rec.log_static(entity, &rerun::Points2D::update_fields().with_radii(r))?;
+    } else {
+        rec.log_static(entity, &rerun::Points3D::update_fields().with_radii(r))?;
+    }
+    Ok(())
+}
+
 /// The box outline and the particles' radii, once and static.
 pub fn static_scene<const D: usize>(
     rec: &RecordingStream,
     box_side: f64,
-    radii: &[f64],
+    particle_radii: &[f64],
 ) -> Result<()> {
+    radii::<D>(rec, PARTICLES, particle_radii)?;
     let l = box_side as f32;
-    let r = radii.iter().map(|&r| r as f32);
     if D == 2 {
-        rec.log_static(PARTICLES, &rerun::Points2D::update_fields().with_radii(r))?;
         rec.log_static(
             BOX,
             &rerun::Boxes2D::from_mins_and_sizes([(0.0, 0.0)], [(l, l)]),
         )?;
     } else {
-        rec.log_static(PARTICLES, &rerun::Points3D::update_fields().with_radii(r))?;
         rec.log_static(
             BOX,
             &rerun::Boxes3D::from_mins_and_sizes([(0.0, 0.0, 0.0)], [(l, l, l)]),
@@ -67,19 +76,16 @@ pub fn set_time(rec: &RecordingStream, t: f64, step: u64) {
     rec.set_time_sequence(STEP, step as i64);
 }
 
-fn speeds<const D: usize>(v: &[Vector<D>]) -> Vec<f64> {
-    v.iter().map(|x| softjam_core::dot(x, x).sqrt()).collect()
-}
-
 /// The colours of one frame's particles.
 pub fn colours<const D: usize>(f: &Frame<D>, by: Colouring) -> Result<Vec<Rgba>> {
     let bx = PeriodicBox::<D>::new(f.box_side);
     Ok(match by {
-        Colouring::Speed => by_log_speed(
-            &speeds(&f.velocities),
-            log_speed_pdf(&f.velocities, 0.1).mode,
-        ),
-        Colouring::ChiV => by_top_fraction(&speeds(&f.velocities), HOT_FRACTION),
+        Colouring::Speed => {
+            let s = magnitudes(&f.velocities);
+            let mode = log_pdf(s.iter().copied(), 0.1).mode;
+            by_log_speed(&s, mode)
+        }
+        Colouring::ChiV => by_top_fraction(&magnitudes(&f.velocities), HOT_FRACTION),
         Colouring::Energy => {
             by_log_value(&energies_and_rates(&f.positions, &f.velocities, &f.radii, &bx)?.0)
         }

@@ -55,6 +55,16 @@ pub fn thin(v: &[(f64, f64)], per_decade: f64) -> Vec<(f64, f64)> {
 
 /// Columns of a Parquet table as f64 (nulls as NaN), in the order asked.
 pub fn read(path: &Path, names: &[&str]) -> Result<Vec<Vec<f64>>, FigureError> {
+    read_some(path, names, &[])
+}
+
+/// As [`read`], plus the `optional` columns after them, empty where the table has none (`z` in
+/// d = 2); the file is read once.
+pub fn read_some(
+    path: &Path,
+    names: &[&str],
+    optional: &[&str],
+) -> Result<Vec<Vec<f64>>, FigureError> {
     let fail = |reason: String| FigureError::Table {
         path: path.display().to_string(),
         reason,
@@ -63,18 +73,24 @@ pub fn read(path: &Path, names: &[&str]) -> Result<Vec<Vec<f64>>, FigureError> {
     let df = ParquetReader::new(f)
         .finish()
         .map_err(|e| fail(e.to_string()))?;
-    names
+    let column = |name: &str| -> Result<Vec<f64>, FigureError> {
+        let c = df
+            .column(name)
+            .map_err(|e| fail(e.to_string()))?
+            .cast(&DataType::Float64)
+            .map_err(|e| fail(e.to_string()))?;
+        let ca = c.f64().map_err(|e| fail(e.to_string()))?.clone();
+        Ok((0..ca.len())
+            .map(|k| ca.get(k).unwrap_or(f64::NAN))
+            .collect())
+    };
+    let mut out = names
         .iter()
-        .map(|name| {
-            let c = df
-                .column(name)
-                .map_err(|e| fail(e.to_string()))?
-                .cast(&DataType::Float64)
-                .map_err(|e| fail(e.to_string()))?;
-            let ca = c.f64().map_err(|e| fail(e.to_string()))?.clone();
-            Ok((0..ca.len())
-                .map(|k| ca.get(k).unwrap_or(f64::NAN))
-                .collect())
-        })
-        .collect()
+        .map(|n| column(n))
+        .collect::<Result<Vec<_>, _>>()?;
+    for n in optional {
+        let present = df.get_column_names().iter().any(|c| c.as_str() == *n);
+        out.push(if present { column(n)? } else { Vec::new() });
+    }
+    Ok(out)
 }
