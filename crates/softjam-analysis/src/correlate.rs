@@ -96,13 +96,24 @@ pub fn pair_histogram<const D: usize>(
             gap2 < r2max
         })
         .collect();
-    // floor(r / dr) = floor(sqrt(floor(r² / dr²))): a table instead of a square root.
+    // floor(r / dr) = floor(sqrt(floor(r² / dr²))): a table instead of a square root. Pairs
+    // at r ≥ r_max land in the extra bin `bins`, which is dropped: no branch per pair.
     let inv_dr2 = 1.0 / (dr * dr);
     let table_len = (r2max * inv_dr2).ceil() as usize + 2;
     let bin_of: Vec<u32> = (0..table_len)
-        .map(|m| (((m as f64).sqrt() + 1e-12).floor() as usize).min(bins - 1) as u32)
+        .map(|m| {
+            if (m as f64) * dr * dr >= r2max {
+                bins as u32
+            } else {
+                (((m as f64).sqrt() + 1e-12).floor() as usize).min(bins - 1) as u32
+            }
+        })
         .collect();
     let bin_of = &bin_of;
+    // LANES interleaved histograms, one per candidate position mod LANES, so consecutive
+    // candidates (often at nearly the same distance) do not wait on each other's increment.
+    const LANES: usize = 4;
+    let stride = bins + 1;
     let count = |c: &mut [u64],
                  s: &mut [f64],
                  a: &[Vector<D>],
@@ -111,20 +122,38 @@ pub fn pair_histogram<const D: usize>(
                  wb: &[f64],
                  shift: &Vector<D>,
                  same: bool| {
+        // Candidates in blocks: first the squared distances → table rows (a loop the compiler
+        // vectorises), then the histogram updates.
+        const BLOCK: usize = 64;
+        let top = (table_len - 1) as f64;
+        let mut rows = [0usize; BLOCK];
         for (ia, xa) in a.iter().enumerate() {
-            let rest = if same { &b[ia + 1..] } else { b };
             let off = if same { ia + 1 } else { 0 };
-            for (jb, xb) in rest.iter().enumerate() {
-                let mut r2 = 0.0;
-                for k in 0..D {
-                    let d = xa[k] - xb[k] - shift[k];
-                    r2 += d * d;
+            let mut xs = *xa;
+            for k in 0..D {
+                xs[k] -= shift[k];
+            }
+            let w = wa.get(ia).copied().unwrap_or(0.0);
+            for (blk, base) in b[off..].chunks(BLOCK).zip((off..).step_by(BLOCK)) {
+                for (row, xb) in rows.iter_mut().zip(blk) {
+                    let mut r2 = 0.0;
+                    for k in 0..D {
+                        let d = xs[k] - xb[k];
+                        r2 += d * d;
+                    }
+                    // In [0, top] and finite (f64::min drops a NaN), so the cast is exact.
+                    *row = (r2 * inv_dr2).min(top) as u32 as usize;
                 }
-                if r2 < r2max {
-                    let k = bin_of[(r2 * inv_dr2) as usize] as usize;
-                    c[k] += 2;
-                    if !wa.is_empty() {
-                        s[k] += 2.0 * wa[ia] * wb[off + jb];
+                let rows = &rows[..blk.len()];
+                if wa.is_empty() {
+                    for (jb, &row) in rows.iter().enumerate() {
+                        c[(jb % LANES) * stride + bin_of[row] as usize] += 1;
+                    }
+                } else {
+                    for (jb, (&row, v)) in rows.iter().zip(&wb[base..]).enumerate() {
+                        let k = (jb % LANES) * stride + bin_of[row] as usize;
+                        c[k] += 1;
+                        s[k] += w * v;
                     }
                 }
             }
@@ -135,8 +164,8 @@ pub fn pair_histogram<const D: usize>(
     let parts: Vec<(Vec<u64>, Vec<f64>)> = (0..cells.div_ceil(CELLS_PER_TASK))
         .into_par_iter()
         .map(|task| {
-            let mut c = vec![0u64; bins];
-            let mut s = vec![0.0; bins];
+            let mut c = vec![0u64; LANES * stride];
+            let mut s = vec![0.0; LANES * stride];
             let wslice = |r: std::ops::Range<usize>| if ws.is_empty() { &ws[0..0] } else { &ws[r] };
             for cell in task * CELLS_PER_TASK..((task + 1) * CELLS_PER_TASK).min(cells) {
                 let home = start[cell]..start[cell + 1];
@@ -183,7 +212,16 @@ pub fn pair_histogram<const D: usize>(
                     );
                 }
             }
-            (c, s)
+            // Unordered pairs → ordered: ×2; lanes added in a fixed order.
+            let mut cs = vec![0u64; bins];
+            let mut ss = vec![0.0; bins];
+            for lane in 0..LANES {
+                for k in 0..bins {
+                    cs[k] += 2 * c[lane * stride + k];
+                    ss[k] += 2.0 * s[lane * stride + k];
+                }
+            }
+            (cs, ss)
         })
         .collect();
     // Integer counts add exactly; float sums are added in task order, so the result does not
@@ -277,6 +315,28 @@ pub fn correlation_length(c: &[f64], dr: f64, threshold: f64) -> f64 {
 /// Default split and grid cell of [`Method::Hybrid`].
 pub const SPLIT: f64 = 20.0;
 pub const CELL: f64 = 1.0;
+/// Unordered pairs within r_max up to which [`Method::auto`] counts exactly (about 0.7 s on
+/// two cores: N = 10⁵ at the φ = 0.9 density to r_max = 50 has 7.6×10⁷).
+pub const EXACT_PAIRS: f64 = 2e8;
+
+impl Method {
+    /// Exact counting while the pairs within r_max number at most [`EXACT_PAIRS`] (and always in
+    /// d = 3); beyond, the hybrid with grid cells of 0.4·√(N/10⁵), at most [`CELL`]. The FFT
+    /// part's error in C(r) falls like h/√N (the value correlation's, the larger, measured
+    /// 2.0e-3 at N = 10⁵, h = 1 and 7.6e-4 at 10⁶), so this keeps it below 10⁻³ at every N.
+    pub fn auto(d: usize, n: usize, volume: f64, r_max: f64) -> Method {
+        let ball = softjam_core::geometry::ball_volume(d, r_max);
+        let pairs = 0.5 * n as f64 * (n as f64 / volume) * ball;
+        if d != 2 || r_max <= SPLIT || pairs <= EXACT_PAIRS {
+            Method::Exact
+        } else {
+            Method::Hybrid {
+                split: SPLIT,
+                cell: (0.4 * (n as f64 / 1e5).sqrt()).min(CELL),
+            }
+        }
+    }
+}
 
 /// How pairs are counted.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -344,3 +344,35 @@ fn the_fft_grid_gives_the_exact_correlations_within_1e_3() {
         threshold_correlation(&pos, &chis[0], &bx, 50.0, 1.0, &all)
     );
 }
+
+#[test]
+fn auto_counts_exactly_where_the_grid_is_too_coarse_and_stays_within_1e_3_beyond() {
+    use softjam_analysis::correlate::{correlations, Method};
+    let density: f64 = 0.19;
+    // N = 10⁵ to r_max = 50 (7.5×10⁷ pairs): exact, so C_speed has no grid error at all.
+    let l = (1e5 / density).sqrt();
+    assert_eq!(Method::auto(2, 100_000, l * l, 50.0), Method::Exact);
+    assert_eq!(Method::auto(3, 1_000_000, 1e7, 50.0), Method::Exact);
+    // N = 3×10⁵: hybrid on cells of 0.4·√3, and every correlator within 10⁻³ of exact.
+    let n = 300_000;
+    let l = (n as f64 / density).sqrt();
+    let auto = Method::auto(2, n, l * l, 50.0);
+    let Method::Hybrid { cell, .. } = auto else {
+        panic!("N = 3e5 to r_max = 50 should use the grid: {auto:?}");
+    };
+    assert!((cell - 0.4 * 3f64.sqrt()).abs() < 1e-12);
+    let pos = points(n, l, 8);
+    let f = softjam_analysis::synthetic::smooth_field(&pos, l, 4, 16, 10.0, 40.0);
+    let chis = vec![threshold(&f, 0.1)];
+    let bx = PeriodicBox::<2>::new(l);
+    let exact = correlations(&pos, &bx, 50.0, 1.0, &chis, &f, Method::Exact);
+    let got = correlations(&pos, &bx, 50.0, 1.0, &chis, &f, auto);
+    for (e, h, what) in [
+        (&exact.chi[0], &got.chi[0], "χ"),
+        (&exact.value, &got.value, "value"),
+    ] {
+        let w = (0..50).map(|k| (e[k] - h[k]).abs()).fold(0.0, f64::max);
+        eprintln!("{what}: largest |ΔC| = {w:.2e}");
+        assert!(w < 1e-3, "{what}: largest |ΔC| = {w}");
+    }
+}

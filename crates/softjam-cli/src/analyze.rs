@@ -8,7 +8,7 @@ use softjam_analysis::fit::power_law;
 use softjam_analysis::msd::AgingMsd;
 use softjam_analysis::nonaffine::{d2, energies_and_rates, neighbours_within};
 use softjam_analysis::speeds::{log_speed_pdf, magnitudes};
-use softjam_analysis::table::{col, frame, write};
+use softjam_analysis::table::{col, frame, write, TableWriter};
 use softjam_analysis::threshold::threshold;
 use softjam_core::{Frame, PeriodicBox, Vector};
 use softjam_record::{Replay, ReplayError};
@@ -96,13 +96,30 @@ impl Ctx {
         })
     }
 
-    pub fn save(&self, name: &str, mut df: DataFrame) -> Result<PathBuf> {
+    fn table_path(&self, name: &str) -> PathBuf {
         let ext = if self.format == "csv" {
             "csv"
         } else {
             "parquet"
         };
-        let p = self.out.join(format!("{name}.{ext}"));
+        self.out.join(format!("{name}.{ext}"))
+    }
+
+    /// A table written batch by batch (see [`TableWriter`]); close it with [`Ctx::close`].
+    pub fn stream(&self, name: &str) -> Result<(PathBuf, TableWriter)> {
+        let p = self.table_path(name);
+        let w = TableWriter::create(&p, &self.format, &self.meta)?;
+        Ok((p, w))
+    }
+
+    pub fn close(&self, (p, w): (PathBuf, TableWriter)) -> Result<PathBuf> {
+        let rows = w.finish()?;
+        println!("{} ({rows} rows)", p.display());
+        Ok(p)
+    }
+
+    pub fn save(&self, name: &str, mut df: DataFrame) -> Result<PathBuf> {
+        let p = self.table_path(name);
         write(&mut df, &p, &self.format, &self.meta)?;
         println!("{} ({} rows)", p.display(), df.height());
         Ok(p)
@@ -383,49 +400,38 @@ pub fn fields(a: &FieldsArgs) -> Result<()> {
 }
 
 fn fields_dim<const D: usize>(ctx: &Ctx, a: &FieldsArgs) -> Result<()> {
-    let mut t = Vec::new();
-    let mut id = Vec::new();
-    let mut x: Vec<Vec<f64>> = vec![Vec::new(); D];
-    let mut radius = Vec::new();
-    let mut cols: [Vec<f64>; 4] = Default::default();
-    let mut chis: [Vec<u8>; 3] = Default::default();
+    // One row group per frame: memory holds one frame's rows, whatever the recording's length.
+    let mut table = ctx.stream("fields")?;
     ctx.for_frames::<D>(|f| {
         let (s, d, v, r) = frame_fields(f, a.radius)?;
         let rabs: Vec<f64> = r.iter().map(|x| x.abs()).collect();
-        for (c, q) in chis.iter_mut().zip([&s, &d, &rabs]) {
-            c.extend(threshold(q, a.fraction));
+        let as_i32 = |v: Vec<u8>| v.into_iter().map(i32::from).collect::<Vec<i32>>();
+        let [cv, cd, cr] = [&s, &d, &rabs].map(|q| as_i32(threshold(q, a.fraction)));
+        let n = f.len();
+        let mut columns = vec![
+            col("t", vec![f.t; n]),
+            col("id", (0..n as u32).collect::<Vec<_>>()),
+        ];
+        for (k, name) in ["x", "y", "z"].iter().take(D).enumerate() {
+            columns.push(col(
+                name,
+                f.positions.iter().map(|p| p[k]).collect::<Vec<f64>>(),
+            ));
         }
-        for i in 0..f.len() {
-            t.push(f.t);
-            id.push(i as u32);
-            for k in 0..D {
-                x[k].push(f.positions[i][k]);
-            }
-        }
-        radius.extend_from_slice(&f.radii);
-        for (c, q) in cols.iter_mut().zip([s, d, v, r]) {
-            c.extend(q);
-        }
+        columns.extend([
+            col("radius", f.radii.clone()),
+            col("speed", s),
+            col("D2", d),
+            col("V_i", v),
+            col("dV_i_dt", r),
+            col("chi_v", cv),
+            col("chi_D2", cd),
+            col("chi_abs_dV_dt", cr),
+        ]);
+        table.1.write(&frame(columns)?)?;
         Ok(())
     })?;
-    let mut columns = vec![col("t", t), col("id", id)];
-    for (k, name) in ["x", "y", "z"].iter().take(D).enumerate() {
-        columns.push(col(name, std::mem::take(&mut x[k])));
-    }
-    let [s, d, v, r] = cols;
-    let as_i32 = |v: Vec<u8>| v.into_iter().map(i32::from).collect::<Vec<i32>>();
-    let [cv, cd, cr] = chis.map(as_i32);
-    columns.extend([
-        col("radius", radius),
-        col("speed", s),
-        col("D2", d),
-        col("V_i", v),
-        col("dV_i_dt", r),
-        col("chi_v", cv),
-        col("chi_D2", cd),
-        col("chi_abs_dV_dt", cr),
-    ]);
-    ctx.save("fields", frame(columns)?)?;
+    ctx.close(table)?;
     Ok(())
 }
 
@@ -455,22 +461,21 @@ pub struct CorrelateArgs {
     pub fit_max: Option<f64>,
     /// Pair counting: `exact` enumerates every pair to r_max; `hybrid` (d = 2) counts hot–hot
     /// pairs exactly and all pairs exactly below r = 20, by FFT on a grid beyond (README,
-    /// "Analyses"); `auto` is hybrid in d = 2 when r_max > 20, exact otherwise.
+    /// "Analyses"); `auto` counts exactly up to 2×10⁸ pairs within r_max and in d = 3, and
+    /// is hybrid beyond, with cells of 0.4·√(N/10⁵), at most 1 (C(r) within 10⁻³ of exact).
     #[arg(long, default_value = "auto", value_parser = ["auto", "exact", "hybrid"])]
     pub method: String,
 }
 
-/// The pair-counting method `--method` asks for.
-fn method<const D: usize>(a: &CorrelateArgs) -> Method {
-    let hybrid = Method::Hybrid {
-        split: softjam_analysis::correlate::SPLIT,
-        cell: softjam_analysis::correlate::CELL,
-    };
+/// The pair-counting method `--method` asks for, for n particles in a box of that volume.
+fn method_for(a: &CorrelateArgs, d: usize, n: usize, volume: f64) -> Method {
     match a.method.as_str() {
         "exact" => Method::Exact,
-        "hybrid" => hybrid,
-        _ if D == 2 && a.r_max > softjam_analysis::correlate::SPLIT => hybrid,
-        _ => Method::Exact,
+        "hybrid" => Method::Hybrid {
+            split: softjam_analysis::correlate::SPLIT,
+            cell: softjam_analysis::correlate::CELL,
+        },
+        _ => Method::auto(d, n, volume, a.r_max),
     }
 }
 
@@ -483,7 +488,7 @@ pub fn correlate(a: &CorrelateArgs) -> Result<()> {
             a.r_max
         );
     }
-    let ctx = Ctx::open(
+    let mut ctx = Ctx::open(
         &a.common,
         "correlate",
         &[
@@ -503,6 +508,16 @@ pub fn correlate(a: &CorrelateArgs) -> Result<()> {
             0.5 * l
         );
     }
+    // What `auto` resolves to goes into every table's metadata.
+    let h = ctx.replay.header();
+    let chosen = match method_for(a, h.dim as usize, h.n as usize, l.powi(h.dim as i32)) {
+        Method::Exact => "exact".to_string(),
+        Method::Hybrid { split, cell } => {
+            format!("hybrid (exact below r = {split}, FFT cells <= {cell:.3} beyond)")
+        }
+    };
+    println!("pair counting: {chosen}");
+    ctx.meta.push(("method_used".to_string(), chosen));
     match ctx.replay.dim() {
         2 => correlate_dim::<2>(&ctx, a),
         _ => correlate_dim::<3>(&ctx, a),
@@ -525,7 +540,7 @@ fn correlate_dim<const D: usize>(ctx: &Ctx, a: &CorrelateArgs) -> Result<()> {
             .collect();
         let correlator = match cors.take() {
             Some((l, c)) if l == f.box_side => c,
-            _ => Correlator::new(bx, a.r_max, a.dr, method::<D>(a)),
+            _ => Correlator::new(bx, a.r_max, a.dr, method_for(a, D, f.len(), bx.volume())),
         };
         let cor = correlator.run(&f.positions, &chis, &s);
         cors = Some((f.box_side, correlator));

@@ -21,6 +21,9 @@ pub struct Args {
     /// Also time exact pair counting of the correlation (slow for N = 10⁶ at large r_max).
     #[arg(long)]
     pub exact: bool,
+    /// Grid cell of the hybrid method's FFT part.
+    #[arg(long, default_value_t = CELL)]
+    pub cell: f64,
 }
 
 fn best<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
@@ -64,10 +67,14 @@ pub fn main(a: &Args) -> Result<()> {
     let chis = vec![threshold(&field, 0.1), threshold(&d, 0.1)];
     let hybrid = Method::Hybrid {
         split: SPLIT,
-        cell: CELL,
+        cell: a.cell,
     };
     let (t_h, ch) = best(a.reps, || {
         correlations(&pos, &bx, a.r_max, 1.0, &chis, &field, hybrid)
+    });
+    let auto = Method::auto(2, a.n, l * l, a.r_max);
+    let (t_auto, _) = best(a.reps, || {
+        correlations(&pos, &bx, a.r_max, 1.0, &chis, &field, auto)
     });
     let exact = if a.exact {
         let (t, ce) = best(1, || {
@@ -136,9 +143,19 @@ pub fn main(a: &Args) -> Result<()> {
     );
     println!("{:<46} {:>10.4}", "neighbours within 3 + D²", t_d2);
     println!(
-        "{:<46} {:>10.4}   (two χ fields and the value correlation; exact below r = {SPLIT}, FFT cells ≤ {CELL} beyond)",
+        "{:<46} {:>10.4}   (two χ fields and the value correlation; exact below r = {SPLIT}, FFT cells ≤ {} beyond)",
         format!("correlations to r_max = {} (hybrid)", a.r_max),
-        t_h
+        t_h,
+        a.cell
+    );
+    println!(
+        "{:<46} {:>10.4}   ({})",
+        format!("correlations to r_max = {} (auto)", a.r_max),
+        t_auto,
+        match auto {
+            Method::Exact => "auto = exact".to_string(),
+            Method::Hybrid { cell, .. } => format!("auto = hybrid, FFT cells <= {cell:.3}"),
+        }
     );
     if let Some((t, dchi, dval)) = exact {
         println!(

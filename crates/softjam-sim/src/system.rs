@@ -81,6 +81,11 @@ impl<const D: usize> System<D> {
         &self.pos
     }
 
+    /// Radii in internal order.
+    pub fn radii(&self) -> &[f64] {
+        &self.radii
+    }
+
     /// Ordered pairs in the Verlet list.
     pub fn pairs(&self) -> usize {
         self.list.pairs()
