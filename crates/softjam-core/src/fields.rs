@@ -1,6 +1,7 @@
 //! The one pair-sum kernel and the per-particle fields built on it: F_i, V_i and dV_i/dt.
 
 use crate::neighbour::SECOND;
+use crate::potential::Lanes;
 use crate::{PairPotential, PeriodicBox, Vector, VerletList};
 use rayon::prelude::*;
 
@@ -84,25 +85,29 @@ fn split_by_chunk<'a, const D: usize, T>(
     pieces
 }
 
-/// Scratch buffers of the force pass, one entry per half-list pair; kept between steps so the
-/// step loop does not allocate.
+/// Scratch of the force pass: the pair force of every half-list pair, kept between steps so
+/// the step loop does not allocate.
 #[derive(Clone, Debug, Default)]
 pub struct PairScratch<const D: usize> {
-    terms: Vec<f64>,
-    vectors: Vec<Vector<D>>,
+    pair_force: Vec<Vector<D>>,
 }
 
 impl<const D: usize> PairScratch<D> {
     pub fn bytes(&self) -> usize {
-        self.terms.capacity() * 8 + self.vectors.capacity() * 8 * D
+        self.pair_force.capacity() * 8 * D
     }
 }
 
+/// Pairs per block of pass 1: the block's distances and terms stay in L1. A multiple of the
+/// potential's lane count, so the lane of a pair is its index within the chunk modulo the lanes.
+const BLOCK: usize = 256;
+
 /// Computes F_i = Σ_j F_ij for every particle over the Verlet list, with the system sums.
-/// Pass 1 works once per unordered pair (i < j): the minimum-image vector, the pair term
-/// −U′/r (a batch the compiler vectorises), and the pair force on i. Pass 2 gathers per
-/// particle: + the pairs of its own half row, − the pairs where it is the second particle.
-/// Both passes have a fixed order. `inv_d` comes from [`pair_inverse_diameters`].
+/// Pass 1 works once per unordered pair (i < j), a block of pairs at a time: the minimum-image
+/// vectors and r², then the pair terms −U′/r (a batch the compiler vectorises), then the pair
+/// force on i, stored once. Pass 2 gathers per particle over its fixed-length row: − the pairs
+/// where it is the second particle, then + the pairs of its own half row. Both passes have a fixed order. `inv_d` comes
+/// from [`pair_inverse_diameters`].
 pub fn force_pass<const D: usize, P: PairPotential>(
     pot: &P,
     pos: &[Vector<D>],
@@ -114,55 +119,50 @@ pub fn force_pass<const D: usize, P: PairPotential>(
 ) -> ForceSums {
     let n = pos.len();
     let m = list.half_pairs();
-    crate::fill_exact(&mut scratch.terms, m, 0.0);
-    crate::fill_exact(&mut scratch.vectors, m, [0.0; D]);
-    let terms = split_by_chunk(list, n, &mut scratch.terms);
-    let vectors = split_by_chunk(list, n, &mut scratch.vectors);
-    let pair_sums: Vec<(f64, u64)> = terms
+    // One entry past the pairs: the zero term that the padding of the gather rows points at.
+    crate::fill_exact(&mut scratch.pair_force, m + 1, [0.0; D]);
+    scratch.pair_force[m] = [0.0; D];
+    let pieces = split_by_chunk(list, n, &mut scratch.pair_force[..m]);
+    let pair_sums: Vec<(f64, u64)> = pieces
         .into_par_iter()
-        .zip(vectors)
         .enumerate()
-        .map(|(c, (w, v))| {
+        .map(|(c, out)| {
             // One flat loop over the chunk's pairs: no per-particle inner loop whose varying
             // length the branch predictor would miss.
             let lo = list.half_offset(c * CHUNK);
-            let (firsts, seconds) = (
-                &list.pair_firsts()[lo..lo + w.len()],
-                &list.pair_seconds()[lo..lo + w.len()],
-            );
-            for (k, (&i, &j)) in firsts.iter().zip(seconds).enumerate() {
-                let d = bx.delta(&pos[i as usize], &pos[j as usize]);
-                w[k] = crate::dot(&d, &d);
-                v[k] = d;
-            }
-            let sums = pot.batch(w, &inv_d[lo..lo + w.len()]);
-            for (vk, &wk) in v.iter_mut().zip(w.iter()) {
-                for a in 0..D {
-                    vk[a] *= wk;
+            let firsts = &list.pair_firsts()[lo..lo + out.len()];
+            let seconds = &list.pair_seconds()[lo..lo + out.len()];
+            let inv = &inv_d[lo..lo + out.len()];
+            let mut lanes = Lanes::default();
+            let mut r2 = [0.0f64; BLOCK];
+            let mut d = [[0.0f64; D]; BLOCK];
+            for (b, fo) in out.chunks_mut(BLOCK).enumerate() {
+                let k0 = b * BLOCK;
+                let len = fo.len();
+                for k in 0..len {
+                    let (i, j) = (firsts[k0 + k] as usize, seconds[k0 + k] as usize);
+                    d[k] = bx.delta(&pos[i], &pos[j]);
+                    r2[k] = crate::dot(&d[k], &d[k]);
+                }
+                pot.batch(&mut r2[..len], &inv[k0..k0 + len], &mut lanes);
+                for k in 0..len {
+                    for a in 0..D {
+                        fo[k][a] = d[k][a] * r2[k];
+                    }
                 }
             }
-            sums
+            lanes.total()
         })
         .collect();
-    let pair_force: &[Vector<D>] = &scratch.vectors;
+    let pair_force: &[Vector<D>] = &scratch.pair_force;
     let particle_sums: Vec<(f64, f64)> = forces
         .par_chunks_mut(CHUNK)
         .enumerate()
         .map(|(c, out)| {
+            gather_forces(list, pair_force, c * CHUNK, out);
             let (mut f2sum, mut f2max) = (0.0f64, 0.0f64);
-            for (k, f) in out.iter_mut().enumerate() {
-                let i = c * CHUNK + k;
-                let mut fi = [0.0; D];
-                for &p in list.signed_pairs(i) {
-                    // ±1 without a branch; multiplying by ±1 is exact.
-                    let sign = 1.0 - 2.0 * f64::from(p >> 31);
-                    let q = &pair_force[(p & !SECOND) as usize];
-                    for a in 0..D {
-                        fi[a] += sign * q[a];
-                    }
-                }
-                *f = fi;
-                let f2 = crate::dot(&fi, &fi);
+            for fi in out.iter() {
+                let f2 = crate::dot(fi, fi);
                 f2sum += f2;
                 f2max = f2max.max(f2);
             }
@@ -179,6 +179,54 @@ pub fn force_pass<const D: usize, P: PairPotential>(
         s.force2_max = s.force2_max.max(m);
     }
     s
+}
+
+/// F_i for the particles `first..first + out.len()`: each the sum over its gather row in row
+/// order. Rows all have one length, and G particles are summed side by side, so their add
+/// chains overlap instead of each waiting on the last.
+fn gather_forces<const D: usize>(
+    list: &VerletList<D>,
+    pair_force: &[Vector<D>],
+    first: usize,
+    out: &mut [Vector<D>],
+) {
+    const G: usize = 4;
+    let w = list.width();
+    let term = |p: u32| {
+        // ±1 without a branch; multiplying by ±1 is exact, and the padding adds 0.
+        let sign = 1.0 - 2.0 * f64::from(p >> 31);
+        let q = &pair_force[(p & !SECOND) as usize];
+        let mut t = [0.0; D];
+        for a in 0..D {
+            t[a] = sign * q[a];
+        }
+        t
+    };
+    let groups = out.len() / G;
+    for (g, fo) in out[..groups * G].chunks_exact_mut(G).enumerate() {
+        let i0 = first + g * G;
+        let rows: [&[u32]; G] = std::array::from_fn(|k| list.signed_pairs(i0 + k));
+        let mut f = [[0.0; D]; G];
+        for e in 0..w {
+            for k in 0..G {
+                let t = term(rows[k][e]);
+                for a in 0..D {
+                    f[k][a] += t[a];
+                }
+            }
+        }
+        fo.copy_from_slice(&f);
+    }
+    for (k, fo) in out.iter_mut().enumerate().skip(groups * G) {
+        let mut f = [0.0; D];
+        for &p in list.signed_pairs(first + k) {
+            let t = term(p);
+            for a in 0..D {
+                f[a] += t[a];
+            }
+        }
+        *fo = f;
+    }
 }
 
 /// V_i = ½ Σ_j V_ij for every particle.

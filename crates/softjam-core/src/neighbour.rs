@@ -1,13 +1,10 @@
-//! Cell list plus Verlet list with a skin. The list is full (each pair appears under both
-//! particles), so forces can be summed per particle in parallel with a fixed order and no
-//! scatter, which keeps results bit-identical for any number of threads.
+//! Cell list plus Verlet list with a skin. Each pair is stored once (its terms are computed once),
+//! with an index of the pairs each particle is second in, so forces can be summed per particle
+//! in parallel with a fixed order and no scatter, which keeps results bit-identical for any
+//! number of threads.
 
 use crate::{PeriodicBox, Vector};
 use rayon::prelude::*;
-
-/// Flag in a signed pair id: the particle is the second of the pair (the pair force on it is
-/// minus the stored one).
-pub const SECOND: u32 = 1 << 31;
 
 /// Particles per parallel work item when building.
 const CHUNK: usize = 2048;
@@ -87,6 +84,18 @@ impl<const D: usize> Grid<D> {
         self.index(&self.coords(x)) as u32
     }
 
+    /// Start offsets per cell of keys that are already in cell order.
+    fn cell_starts(&self, keys: &[u32]) -> Vec<u32> {
+        let mut start = vec![0u32; self.cells() + 1];
+        for &k in keys {
+            start[k as usize + 1] += 1;
+        }
+        for c in 0..self.cells() {
+            start[c + 1] += start[c];
+        }
+        start
+    }
+
     /// Returns (start offsets per cell, particle indices grouped by cell in index order).
     fn counting_sort(&self, keys: &[u32]) -> (Vec<u32>, Vec<u32>) {
         let mut start = vec![0u32; self.cells() + 1];
@@ -128,24 +137,33 @@ impl<const D: usize> Grid<D> {
     }
 }
 
-/// A Verlet list kept twice, in compressed rows:
-/// - the half list: each unordered pair once, under one of its particles (the later one inside
-///   a cell, the one in the backward cell across cells): `half[hstart[i]..hstart[i+1]]`; a
-///   pair's position there is its pair id. Pair terms (the square root and the divisions) are computed once per
-///   pair in this order.
-/// - the full list: every neighbour j of i with the id of the pair, `full[fstart[i]..]`, used to
-///   gather pair terms into per-particle sums without write conflicts, in a fixed order.
+/// A Verlet list in compressed rows, each unordered pair once:
+/// - the half rows: each pair under one of its particles (the later one inside a cell, the one
+///   in the backward cell across cells): `half[hstart[i]..hstart[i+1]]`; a pair's position there
+///   is its pair id. Pair terms (the square root and the divisions) are computed once per pair
+///   in this order.
+/// - the gather rows: for each i, the ids of the pairs held by other particles in which i is
+///   the second particle (ascending, flagged [`SECOND`]), then its own pair ids, padded to one
+///   length for all. These gather every pair term of i into a per-particle sum without write
+///   conflicts, in a fixed order.
 #[derive(Clone, Debug, Default)]
 pub struct VerletList<const D: usize> {
     skin: f64,
     hstart: Vec<u32>,
     half: Vec<u32>,
     half_first: Vec<u32>,
-    fstart: Vec<u32>,
-    full_pair: Vec<u32>,
+    /// `width` signed pair ids per particle (see [`SECOND`]): its incoming pairs ascending,
+    /// then its own, then [`Self::pad`] entries (a pair id one past the last, whose pair term
+    /// is zero), so every particle's gather has the same length and no loop exit to mispredict.
+    gather: Vec<u32>,
+    width: usize,
     x_build: Vec<Vector<D>>,
     builds: u64,
 }
+
+/// Flag in a signed pair id: the particle is the second of the pair (the pair force on it is
+/// minus the stored one).
+pub const SECOND: u32 = 1 << 31;
 
 impl<const D: usize> VerletList<D> {
     pub fn new(skin: f64) -> Self {
@@ -175,7 +193,7 @@ impl<const D: usize> VerletList<D> {
     }
 
     pub fn len(&self) -> usize {
-        self.fstart.len().saturating_sub(1)
+        self.hstart.len().saturating_sub(1)
     }
 
     pub fn is_empty(&self) -> bool {
@@ -184,7 +202,7 @@ impl<const D: usize> VerletList<D> {
 
     /// Ordered pairs (twice the number of unordered pairs).
     pub fn pairs(&self) -> usize {
-        self.full_pair.len()
+        2 * self.half.len()
     }
 
     /// Unordered pairs: the length of the half list.
@@ -192,23 +210,38 @@ impl<const D: usize> VerletList<D> {
         self.half.len()
     }
 
-    /// Every neighbour of i (derived from the signed pair ids, so it is not stored twice).
+    /// Every neighbour of i: first the holders of its incoming pairs (ascending), then its own
+    /// half row.
     #[inline(always)]
     pub fn neighbours(&self, i: usize) -> impl Iterator<Item = u32> + '_ {
-        self.signed_pairs(i).iter().map(|&p| {
-            let q = (p & !SECOND) as usize;
-            if p & SECOND != 0 {
-                self.half_first[q]
-            } else {
-                self.half[q]
-            }
-        })
+        let pad = self.pad();
+        self.signed_pairs(i)
+            .iter()
+            .take_while(move |&&p| p != pad)
+            .map(|&p| {
+                let q = (p & !SECOND) as usize;
+                if p & SECOND != 0 {
+                    self.half_first[q]
+                } else {
+                    self.half[q]
+                }
+            })
     }
 
-    /// Pair ids of i's full row, with [`SECOND`] set where i is the second particle of the pair.
+    /// i's gather row: [`Self::width`] signed pair ids, padded with [`Self::pad`].
     #[inline(always)]
     pub fn signed_pairs(&self, i: usize) -> &[u32] {
-        &self.full_pair[self.fstart[i] as usize..self.fstart[i + 1] as usize]
+        &self.gather[i * self.width..(i + 1) * self.width]
+    }
+
+    /// Length of every gather row: the largest number of neighbours of a particle.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// The padding pair id: one past the last pair (its pair term is zero).
+    pub fn pad(&self) -> u32 {
+        self.half.len() as u32
     }
 
     /// The first particle of every half-list pair, in pair-id order (the second is `half`).
@@ -240,8 +273,7 @@ impl<const D: usize> VerletList<D> {
         4 * (self.hstart.capacity()
             + self.half.capacity()
             + self.half_first.capacity()
-            + self.fstart.capacity()
-            + self.full_pair.capacity())
+            + self.gather.capacity())
             + self.x_build.capacity() * 8 * D
     }
 
@@ -291,7 +323,7 @@ impl<const D: usize> VerletList<D> {
     {
         Self::check_box(bx, cutoff)?;
         let n = pos.len();
-        assert!(n < SECOND as usize, "at most 2^31 particles");
+        assert!(n < u32::MAX as usize, "fewer than 2^32 particles");
         let grid = Grid::new(bx, cutoff);
         let close = |i: usize, j: usize| {
             let d = bx.delta(&pos[i], &pos[j]);
@@ -314,31 +346,62 @@ impl<const D: usize> VerletList<D> {
                 })
                 .collect()
         } else {
-            let keys: Vec<u32> = pos.iter().map(|x| grid.cell_of(x)).collect();
-            let (cell_start, items) = grid.counting_sort(&keys);
+            let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
+            // In cell order already (the simulator re-sorts at every build): the items of a
+            // cell are the particles start..end themselves, and no sort is needed.
+            let sorted = keys.par_windows(2).all(|w| w[0] <= w[1]);
+            let (cell_start, items) = if sorted {
+                (grid.cell_starts(&keys), Vec::new())
+            } else {
+                grid.counting_sort(&keys)
+            };
             // Where each particle sits in its cell's item list: pairs inside a cell go to the
             // earlier item, pairs with a forward cell to the particle of this cell.
-            let mut slot = vec![0u32; n];
-            for (k, &i) in items.iter().enumerate() {
-                slot[i as usize] = k as u32;
+            let mut slot = Vec::new();
+            if !sorted {
+                slot = vec![0u32; n];
+                for (k, &i) in items.iter().enumerate() {
+                    slot[i as usize] = k as u32;
+                }
             }
+            let (items, slot, cell_start, keys) = (&items, &slot, &cell_start, &keys);
             (0..chunks)
                 .into_par_iter()
                 .map(|c| {
                     let mut counts = Vec::with_capacity(CHUNK);
-                    let mut list = Vec::with_capacity(CHUNK * 3);
+                    let mut list = Vec::with_capacity(CHUNK * 4);
                     let mut st = [0usize; 13];
+                    let mut ranges: Vec<std::ops::Range<usize>> = Vec::with_capacity(14);
                     for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
                         let before = list.len();
                         let cell = keys[i] as usize;
-                        let own = &items[slot[i] as usize + 1..cell_start[cell + 1] as usize];
-                        list.extend(own.iter().copied().filter(|&j| close(i, j as usize)));
+                        let me = if sorted { i } else { slot[i] as usize };
+                        // The candidates as runs of item positions, in stencil order; cells
+                        // that follow each other in memory (the next cell in x, a row of three)
+                        // make one run.
+                        ranges.clear();
+                        ranges.push(me + 1..cell_start[cell + 1] as usize);
                         let m = grid.forward_stencil(&grid.coords(&pos[i]), &mut st);
                         for &cell in &st[..m] {
-                            let other =
-                                &items[cell_start[cell] as usize..cell_start[cell + 1] as usize];
-                            list.extend(other.iter().copied().filter(|&j| close(i, j as usize)));
+                            let r = cell_start[cell] as usize..cell_start[cell + 1] as usize;
+                            match ranges.last_mut() {
+                                Some(last) if last.end == r.start => last.end = r.end,
+                                _ => ranges.push(r),
+                            }
                         }
+                        // Every candidate is written and the length advances only for a
+                        // close one: no branch on the outcome of each distance test.
+                        let total: usize = ranges.iter().map(|r| r.len()).sum();
+                        list.resize(before + total, 0);
+                        let mut k = before;
+                        for r in &ranges {
+                            for q in r.clone() {
+                                let j = if sorted { q } else { items[q] as usize };
+                                list[k] = j as u32;
+                                k += usize::from(close(i, j));
+                            }
+                        }
+                        list.truncate(k);
                         counts.push((list.len() - before) as u32);
                     }
                     (counts, list)
@@ -347,21 +410,47 @@ impl<const D: usize> VerletList<D> {
         };
         crate::reset_exact(&mut self.hstart, n + 1);
         self.hstart.push(0);
-        crate::reset_exact(&mut self.half, rows.iter().map(|r| r.1.len()).sum());
         let mut acc = 0u32;
-        for (counts, list) in &rows {
+        for (counts, _) in &rows {
             for &c in counts {
                 acc += c;
                 self.hstart.push(acc);
             }
-            self.half.extend_from_slice(list);
         }
+        let total = acc as usize;
+        crate::fill_exact(&mut self.half, total, 0);
+        crate::fill_exact(&mut self.half_first, total, 0);
+        // Each chunk's rows copied into its own part of the flat arrays, in parallel.
+        let mut half_parts = Vec::with_capacity(chunks);
+        let mut first_parts = Vec::with_capacity(chunks);
+        let (mut h, mut f) = (&mut self.half[..], &mut self.half_first[..]);
+        for (_, list) in &rows {
+            let (a, rest) = h.split_at_mut(list.len());
+            half_parts.push(a);
+            h = rest;
+            let (a, rest) = f.split_at_mut(list.len());
+            first_parts.push(a);
+            f = rest;
+        }
+        let hstart = &self.hstart;
+        half_parts
+            .into_par_iter()
+            .zip(first_parts)
+            .zip(&rows)
+            .enumerate()
+            .for_each(|(c, ((hp, fp), (counts, list)))| {
+                hp.copy_from_slice(list);
+                let mut k = 0;
+                for (i, &len) in (c * CHUNK..).zip(counts) {
+                    fp[k..k + len as usize].fill(i as u32);
+                    k += len as usize;
+                }
+                debug_assert_eq!(
+                    hstart[c * CHUNK + counts.len()] - hstart[c * CHUNK],
+                    k as u32
+                );
+            });
         drop(rows);
-        crate::reset_exact(&mut self.half_first, self.half.len());
-        for i in 0..n {
-            let len = (self.hstart[i + 1] - self.hstart[i]) as usize;
-            self.half_first.extend(std::iter::repeat_n(i as u32, len));
-        }
         self.transpose(n);
         crate::reset_exact(&mut self.x_build, n);
         self.x_build.extend_from_slice(pos);
@@ -369,41 +458,55 @@ impl<const D: usize> VerletList<D> {
         Ok(())
     }
 
-    /// Full rows from the half rows: for each i, first the pairs held by other particles (in
-    /// the order of those particles), then its own.
+    /// The gather rows from the half rows: for each j, the pairs whose second particle it is,
+    /// in pair-id order, then its own pairs, then padding.
     fn transpose(&mut self, n: usize) {
-        let mut count = vec![0u32; n + 1];
+        let m = self.half.len();
+        assert!(m < SECOND as usize, "fewer than 2^31 pairs");
+        let mut istart = vec![0u32; n + 1];
         for &j in &self.half {
-            count[j as usize + 1] += 1;
-        }
-        // fstart[i] = incoming(< i) + outgoing(< i)
-        crate::reset_exact(&mut self.fstart, n + 1);
-        self.fstart.resize(n + 1, 0);
-        for i in 0..n {
-            let out = self.hstart[i + 1] - self.hstart[i];
-            self.fstart[i + 1] = self.fstart[i] + count[i + 1] + out;
-        }
-        let total = self.fstart[n] as usize;
-        crate::reset_exact(&mut self.full_pair, total);
-        self.full_pair.resize(total, 0);
-        // Incoming entries fill from the row start in ascending i; outgoing follow them.
-        let mut fill: Vec<u32> = self.fstart[..n].to_vec();
-        for i in 0..n {
-            for p in self.hstart[i]..self.hstart[i + 1] {
-                let j = self.half[p as usize] as usize;
-                let at = fill[j] as usize;
-                self.full_pair[at] = p | SECOND;
-                fill[j] += 1;
-            }
+            istart[j as usize + 1] += 1;
         }
         for i in 0..n {
-            let mut at = (self.fstart[i + 1] - (self.hstart[i + 1] - self.hstart[i])) as usize;
-            debug_assert_eq!(at as u32, fill[i]);
-            for p in self.hstart[i]..self.hstart[i + 1] {
-                self.full_pair[at] = p;
-                at += 1;
-            }
+            istart[i + 1] += istart[i];
         }
+        let mut incoming = vec![0u32; m];
+        let mut fill: Vec<u32> = istart[..n].to_vec();
+        for (p, &j) in self.half.iter().enumerate() {
+            let at = &mut fill[j as usize];
+            incoming[*at as usize] = p as u32;
+            *at += 1;
+        }
+        drop(fill);
+        let hstart = &self.hstart;
+        let width = (0..n)
+            .into_par_iter()
+            .map(|i| (istart[i + 1] - istart[i] + hstart[i + 1] - hstart[i]) as usize)
+            .max()
+            .unwrap_or(0);
+        self.width = width;
+        crate::fill_exact(&mut self.gather, n * width, 0);
+        if width == 0 {
+            return;
+        }
+        let pad = m as u32;
+        self.gather
+            .par_chunks_mut(width)
+            .enumerate()
+            .for_each(|(i, row)| {
+                let inc = &incoming[istart[i] as usize..istart[i + 1] as usize];
+                let own = hstart[i]..hstart[i + 1];
+                let mut k = 0;
+                for &p in inc {
+                    row[k] = p | SECOND;
+                    k += 1;
+                }
+                for p in own {
+                    row[k] = p;
+                    k += 1;
+                }
+                row[k..].fill(pad);
+            });
     }
 }
 

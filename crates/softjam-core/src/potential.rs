@@ -15,24 +15,40 @@ pub trait PairPotential: Copy + Send + Sync {
     }
 
     /// Pair terms of many pairs at once: on entry `terms[k]` holds r², on return −U′(r)/r
-    /// (zero beyond contact); `inv_d[k]` = 1/D of the pair. Returns (Σ V_ij, contacts).
-    /// The default calls `energy_and_force_over_r`; a potential may override it with a
-    /// branch-free loop the compiler can vectorise.
-    fn batch(&self, terms: &mut [f64], inv_d: &[f64]) -> (f64, u64) {
-        let mut e = 0.0;
-        let mut c = 0;
-        for (t, &inv) in terms.iter_mut().zip(inv_d) {
+    /// (zero beyond contact); `inv_d[k]` = 1/D of the pair. V_ij and the contacts are added to
+    /// `acc`, pair k into lane k mod [`LANES`]: called on consecutive slices whose lengths are
+    /// multiples of [`LANES`] (the last one excepted), the sums are those of one call on the
+    /// whole, in a fixed order. The default calls `energy_and_force_over_r`; a potential may
+    /// override it with a branch-free loop the compiler can vectorise.
+    fn batch(&self, terms: &mut [f64], inv_d: &[f64], acc: &mut Lanes) {
+        for (k, (t, &inv)) in terms.iter_mut().zip(inv_d).enumerate() {
             let d = 1.0 / inv;
             *t = if *t < d * d {
                 let (v, f) = self.energy_and_force_over_r(*t, d);
-                e += v;
-                c += 1;
+                acc.e[k % LANES] += v;
+                acc.c[k % LANES] += 1;
                 f
             } else {
                 0.0
             };
         }
-        (e, c)
+    }
+}
+
+/// Lanes of the energy and contact sums of [`PairPotential::batch`].
+pub const LANES: usize = 4;
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Lanes {
+    pub e: [f64; LANES],
+    pub c: [u64; LANES],
+}
+
+impl Lanes {
+    /// (Σ V_ij, contacts), the lanes added in a fixed pattern.
+    pub fn total(&self) -> (f64, u64) {
+        let e = &self.e;
+        ((e[0] + e[1]) + (e[2] + e[3]), self.c.iter().sum())
     }
 }
 
@@ -44,10 +60,9 @@ impl PairPotential for Harmonic {
     /// s = max(1 − r/D, 0), V = s², −U′/r = 2s/(D r): no branch, so the square roots and
     /// divisions of neighbouring pairs go through the vector unit together. Energies are summed
     /// in four lanes with a fixed pattern, so the result does not depend on threads.
-    fn batch(&self, terms: &mut [f64], inv_d: &[f64]) -> (f64, u64) {
-        const W: usize = 4;
-        let mut e = [0.0f64; W];
-        let mut c = [0u64; W];
+    fn batch(&self, terms: &mut [f64], inv_d: &[f64], acc: &mut Lanes) {
+        const W: usize = LANES;
+        let (e, c) = (&mut acc.e, &mut acc.c);
         let n = terms.len().min(inv_d.len());
         let (head, tail) = terms[..n].split_at_mut(n - n % W);
         for (t, inv) in head.chunks_exact_mut(W).zip(inv_d.chunks_exact(W)) {
@@ -69,7 +84,6 @@ impl PairPotential for Harmonic {
             c[k] += u64::from(s > 0.0);
             *t = 2.0 * inv * s / r;
         }
-        ((e[0] + e[1]) + (e[2] + e[3]), c.iter().sum())
     }
 
     #[inline(always)]

@@ -29,6 +29,13 @@ fn go<const D: usize>(n: usize, phi: f64) {
     let bx = softjam_core::PeriodicBox::<D>::new(l);
     let pos = uniform_positions::<D>(n, l, 0);
     let mut s = System::<D>::new(bx, &pos, &radii, 0.3).expect("system");
+    if std::env::var("BUILD_ONLY").is_ok() {
+        let mut vl = softjam_core::VerletList::<D>::new(0.3);
+        for _ in 0..300 {
+            vl.build(s.positions(), s.radii(), s.box_()).expect("build");
+        }
+        return;
+    }
     for _ in 0..100 {
         s.compute_forces();
         s.advance(0.05, None).expect("advance");
@@ -50,6 +57,27 @@ fn go<const D: usize>(n: usize, phi: f64) {
         s.rebuild().expect("rebuild");
     }
     let tr = t0.elapsed().as_secs_f64() / 20.0;
+    let cutoff = softjam_core::VerletList::<D>::contact_cutoff(s.radii(), 0.3);
+    let t0 = Instant::now();
+    for _ in 0..20 {
+        std::hint::black_box(softjam_core::neighbour::cell_order(
+            s.positions(),
+            s.box_(),
+            cutoff,
+        ));
+    }
+    let tc = t0.elapsed().as_secs_f64() / 20.0;
+    let mut vl = softjam_core::VerletList::<D>::new(0.3);
+    let t0 = Instant::now();
+    for _ in 0..20 {
+        vl.build(s.positions(), s.radii(), s.box_()).expect("build");
+    }
+    let tb = t0.elapsed().as_secs_f64() / 20.0;
+    println!(
+        "cell_order {:.1} ns/particle, list build {:.1} ns/particle",
+        tc / n as f64 * 1e9,
+        tb / n as f64 * 1e9
+    );
     println!("one rebuild {:.1} ns/particle", tr / n as f64 * 1e9);
     let b1 = s.rebuilds();
     let t0 = Instant::now();
@@ -83,8 +111,8 @@ fn go<const D: usize>(n: usize, phi: f64) {
     );
     let per = |x: f64| x / (steps as f64 * n as f64) * 1e9;
     println!(
-        "d={D} n={n} pairs/particle(half)={:.2} force {:.1} ns/particle advance(+rebuild) {:.1} ns/particle rebuilds {} total {:.3e} particle-steps/s E/N {:.15e}",
-        s.list().half_pairs() as f64 / n as f64,
+        "width {} d={D} n={n} pairs/particle(half)={:.2} force {:.1} ns/particle advance(+rebuild) {:.1} ns/particle rebuilds {} total {:.3e} particle-steps/s E/N {:.15e}",
+        s.list().width(), s.list().half_pairs() as f64 / n as f64,
         per(tf),
         per(ta),
         s.rebuilds() - b0,
