@@ -108,15 +108,14 @@ fn one<const D: usize>(
         } else {
             args.warm
         };
+        // A fixed step with no frame due: the run loop's fused force + move (`run`).
         for _ in 0..warm {
-            sys.compute_forces();
-            sys.advance(DT, None)?;
+            sys.forces_and_advance(DT)?;
         }
         let b0 = sys.rebuilds();
         let t0 = Instant::now();
         for _ in 0..args.steps {
-            sys.compute_forces();
-            sys.advance(DT, None)?;
+            sys.forces_and_advance(DT)?;
         }
         let s_per_step = t0.elapsed().as_secs_f64() / args.steps as f64;
         let rebuilds = sys.rebuilds() - b0;

@@ -1,6 +1,6 @@
 //! The one pair-sum kernel and the per-particle fields built on it: F_i, V_i and dV_i/dt.
 
-use crate::neighbour::SECOND;
+use crate::neighbour::GROUP;
 use crate::potential::Lanes;
 use crate::{PairPotential, PeriodicBox, Vector, VerletList};
 use rayon::prelude::*;
@@ -105,7 +105,7 @@ const BLOCK: usize = 256;
 /// Computes F_i = Σ_j F_ij for every particle over the Verlet list, with the system sums.
 /// Pass 1 works once per unordered pair (i < j), a block of pairs at a time: the minimum-image
 /// vectors and r², then the pair terms −U′/r (a batch the compiler vectorises), then the pair
-/// force on i, stored once. Pass 2 gathers per particle over its fixed-length row: − the pairs
+/// force on i, stored once. Pass 2 gathers per particle over fixed-length rows: − the pairs
 /// where it is the second particle, then + the pairs of its own half row. Both passes have a fixed order. `inv_d` comes
 /// from [`pair_inverse_diameters`].
 pub fn force_pass<const D: usize, P: PairPotential>(
@@ -117,6 +117,125 @@ pub fn force_pass<const D: usize, P: PairPotential>(
     forces: &mut [Vector<D>],
     scratch: &mut PairScratch<D>,
 ) -> ForceSums {
+    let pair_sums = pair_pass(pot, pos, list, inv_d, bx, scratch);
+    let pair_force: &[Vector<D>] = &scratch.pair_force;
+    let particle_sums: Vec<(f64, f64, f64)> = forces
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .map(|(c, out)| {
+            gather_forces(list, pair_force, c * CHUNK, out);
+            let (f2sum, f2max) = force_sums(out);
+            (f2sum, f2max, 0.0)
+        })
+        .collect();
+    combine(&pair_sums, &particle_sums)
+}
+
+/// What [`force_pass_and_move`] needs to move the particles.
+pub struct Move<'a, const D: usize> {
+    pub dt: f64,
+    pub images: &'a mut [[i32; D]],
+    pub build_positions: &'a [Vector<D>],
+}
+
+/// [`force_pass`], then in the same sweep over the particles the Euler step x ← x + Δt·F
+/// (wrapped, images counted), for a Δt known before the forces (a fixed step): pass 1 has read
+/// every position by then, so each particle moves as soon as its force is summed. Returns the
+/// sums of the forces at the old positions and the largest squared displacement since the
+/// list's build. The arithmetic is that of a force pass followed by [`euler_move`], so the
+/// result is the same bit for bit.
+#[allow(clippy::too_many_arguments)]
+pub fn force_pass_and_move<const D: usize, P: PairPotential>(
+    pot: &P,
+    pos: &mut [Vector<D>],
+    mv: Move<'_, D>,
+    list: &VerletList<D>,
+    inv_d: &[f64],
+    bx: &PeriodicBox<D>,
+    forces: &mut [Vector<D>],
+    scratch: &mut PairScratch<D>,
+) -> (ForceSums, f64) {
+    let pair_sums = pair_pass(pot, pos, list, inv_d, bx, scratch);
+    let pair_force: &[Vector<D>] = &scratch.pair_force;
+    let dt = mv.dt;
+    let particle_sums: Vec<(f64, f64, f64)> = forces
+        .par_chunks_mut(CHUNK)
+        .zip(pos.par_chunks_mut(CHUNK))
+        .zip(mv.images.par_chunks_mut(CHUNK))
+        .zip(mv.build_positions.par_chunks(CHUNK))
+        .enumerate()
+        .map(|(c, (((out, xs), ims), xb))| {
+            gather_forces(list, pair_force, c * CHUNK, out);
+            let (f2sum, f2max) = force_sums(out);
+            let mut m: f64 = 0.0;
+            for (((x, im), f), b) in xs.iter_mut().zip(ims.iter_mut()).zip(out.iter()).zip(xb) {
+                let mut step = [0.0; D];
+                for a in 0..D {
+                    step[a] = dt * f[a];
+                }
+                m = m.max(euler_move(bx, x, im, &step, b));
+            }
+            (f2sum, f2max, m)
+        })
+        .collect();
+    let moved = particle_sums.iter().map(|p| p.2).fold(0.0, f64::max);
+    (combine(&pair_sums, &particle_sums), moved)
+}
+
+/// x ← x + step wrapped into the box, with the crossings added to the image counts; returns
+/// the squared minimum-image distance from `x_build`. The one Euler update of the simulator.
+#[inline(always)]
+pub fn euler_move<const D: usize>(
+    bx: &PeriodicBox<D>,
+    x: &mut Vector<D>,
+    im: &mut [i32; D],
+    step: &Vector<D>,
+    x_build: &Vector<D>,
+) -> f64 {
+    for a in 0..D {
+        let (y, w) = bx.wrap1(x[a] + step[a]);
+        x[a] = y;
+        im[a] += w;
+    }
+    let d = bx.delta(x, x_build);
+    crate::dot(&d, &d)
+}
+
+/// (Σ |F_i|², max |F_i|²) of a chunk, in order.
+fn force_sums<const D: usize>(forces: &[Vector<D>]) -> (f64, f64) {
+    let (mut f2sum, mut f2max) = (0.0f64, 0.0f64);
+    for fi in forces {
+        let f2 = crate::dot(fi, fi);
+        f2sum += f2;
+        f2max = f2max.max(f2);
+    }
+    (f2sum, f2max)
+}
+
+/// The system sums from the per-chunk pair and particle sums, added in chunk order.
+fn combine(pair_sums: &[(f64, u64)], particle_sums: &[(f64, f64, f64)]) -> ForceSums {
+    let mut s = ForceSums::default();
+    for &(e, c) in pair_sums {
+        s.energy += e;
+        s.contacts += 2 * c;
+    }
+    for &(f2, m, _) in particle_sums {
+        s.force2 += f2;
+        s.force2_max = s.force2_max.max(m);
+    }
+    s
+}
+
+/// Pass 1 of the force pass: the pair force of every half-list pair into `scratch`, and per
+/// chunk (Σ V_ij, contacts).
+fn pair_pass<const D: usize, P: PairPotential>(
+    pot: &P,
+    pos: &[Vector<D>],
+    list: &VerletList<D>,
+    inv_d: &[f64],
+    bx: &PeriodicBox<D>,
+    scratch: &mut PairScratch<D>,
+) -> Vec<(f64, u64)> {
     let n = pos.len();
     let m = list.half_pairs();
     // One entry past the pairs: the zero term that the padding of the gather rows points at.
@@ -154,78 +273,41 @@ pub fn force_pass<const D: usize, P: PairPotential>(
             lanes.total()
         })
         .collect();
-    let pair_force: &[Vector<D>] = &scratch.pair_force;
-    let particle_sums: Vec<(f64, f64)> = forces
-        .par_chunks_mut(CHUNK)
-        .enumerate()
-        .map(|(c, out)| {
-            gather_forces(list, pair_force, c * CHUNK, out);
-            let (mut f2sum, mut f2max) = (0.0f64, 0.0f64);
-            for fi in out.iter() {
-                let f2 = crate::dot(fi, fi);
-                f2sum += f2;
-                f2max = f2max.max(f2);
-            }
-            (f2sum, f2max)
-        })
-        .collect();
-    let mut s = ForceSums::default();
-    for &(e, c) in &pair_sums {
-        s.energy += e;
-        s.contacts += 2 * c;
-    }
-    for &(f2, m) in &particle_sums {
-        s.force2 += f2;
-        s.force2_max = s.force2_max.max(m);
-    }
-    s
+    pair_sums
 }
 
-/// F_i for the particles `first..first + out.len()`: each the sum over its gather row in row
-/// order. Rows all have one length, and G particles are summed side by side, so their add
-/// chains overlap instead of each waiting on the last.
+/// F_i for the particles `first..first + out.len()` (`first` a multiple of [`GROUP`]): minus
+/// the pair forces of its incoming row, then plus those of its own row, in row order. The
+/// members of a group are summed side by side over rows of one length (padding adds zero), so
+/// their add chains overlap and the loop exits once per group.
 fn gather_forces<const D: usize>(
     list: &VerletList<D>,
     pair_force: &[Vector<D>],
     first: usize,
     out: &mut [Vector<D>],
 ) {
-    const G: usize = 4;
-    let w = list.width();
-    let term = |p: u32| {
-        // ±1 without a branch; multiplying by ±1 is exact, and the padding adds 0.
-        let sign = 1.0 - 2.0 * f64::from(p >> 31);
-        let q = &pair_force[(p & !SECOND) as usize];
-        let mut t = [0.0; D];
-        for a in 0..D {
-            t[a] = sign * q[a];
-        }
-        t
-    };
-    let groups = out.len() / G;
-    for (g, fo) in out[..groups * G].chunks_exact_mut(G).enumerate() {
-        let i0 = first + g * G;
-        let rows: [&[u32]; G] = std::array::from_fn(|k| list.signed_pairs(i0 + k));
-        let mut f = [[0.0; D]; G];
-        for e in 0..w {
-            for k in 0..G {
-                let t = term(rows[k][e]);
+    for (g, fo) in out.chunks_mut(GROUP).enumerate() {
+        let g = first / GROUP + g;
+        let (inc, wi) = list.incoming_block(g);
+        let (own, wo) = list.own_block(g);
+        let mut f = [[0.0; D]; GROUP];
+        for e in 0..wi {
+            for k in 0..GROUP {
+                let q = &pair_force[inc[e * GROUP + k] as usize];
                 for a in 0..D {
-                    f[k][a] += t[a];
+                    f[k][a] -= q[a];
                 }
             }
         }
-        fo.copy_from_slice(&f);
-    }
-    for (k, fo) in out.iter_mut().enumerate().skip(groups * G) {
-        let mut f = [0.0; D];
-        for &p in list.signed_pairs(first + k) {
-            let t = term(p);
-            for a in 0..D {
-                f[a] += t[a];
+        for e in 0..wo {
+            for k in 0..GROUP {
+                let q = &pair_force[own[e * GROUP + k] as usize];
+                for a in 0..D {
+                    f[k][a] += q[a];
+                }
             }
         }
-        *fo = f;
+        fo.copy_from_slice(&f[..fo.len()]);
     }
 }
 

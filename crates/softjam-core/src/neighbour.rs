@@ -6,6 +6,9 @@
 use crate::{PeriodicBox, Vector};
 use rayon::prelude::*;
 
+/// Particles per block of the gather rows.
+pub const GROUP: usize = 4;
+
 /// Particles per parallel work item when building.
 const CHUNK: usize = 2048;
 
@@ -143,27 +146,28 @@ impl<const D: usize> Grid<D> {
 ///   is its pair id. Pair terms (the square root and the divisions) are computed once per pair
 ///   in this order.
 /// - the gather rows: for each i, the ids of the pairs held by other particles in which i is
-///   the second particle (ascending, flagged [`SECOND`]), then its own pair ids, padded to one
-///   length for all. These gather every pair term of i into a per-particle sum without write
-///   conflicts, in a fixed order.
+///   the second particle (ascending), and its own pair ids, each padded to one length within a
+///   group of [`GROUP`] consecutive particles. These gather every pair term of i into a
+///   per-particle sum without write conflicts, in a fixed order.
 #[derive(Clone, Debug, Default)]
 pub struct VerletList<const D: usize> {
     skin: f64,
     hstart: Vec<u32>,
     half: Vec<u32>,
     half_first: Vec<u32>,
-    /// `width` signed pair ids per particle (see [`SECOND`]): its incoming pairs ascending,
-    /// then its own, then [`Self::pad`] entries (a pair id one past the last, whose pair term
-    /// is zero), so every particle's gather has the same length and no loop exit to mispredict.
-    gather: Vec<u32>,
-    width: usize,
+    /// Per group of [`GROUP`] particles, a block of w × GROUP pair ids, entry e of member k at
+    /// e·GROUP + k: the incoming pairs ascending, then [`Self::pad`] (a pair id one past the
+    /// last, whose pair term is zero) up to the group's longest row w. The members are summed
+    /// side by side with one loop count, so the loop exits once per group, and the padding is
+    /// that of the group's longest row only. Block g spans `in_start[g]..in_start[g + 1]`.
+    gather_in: Vec<u32>,
+    in_start: Vec<u32>,
+    /// The same for each particle's own pairs.
+    gather_own: Vec<u32>,
+    own_start: Vec<u32>,
     x_build: Vec<Vector<D>>,
     builds: u64,
 }
-
-/// Flag in a signed pair id: the particle is the second of the pair (the pair force on it is
-/// minus the stored one).
-pub const SECOND: u32 = 1 << 31;
 
 impl<const D: usize> VerletList<D> {
     pub fn new(skin: f64) -> Self {
@@ -215,28 +219,29 @@ impl<const D: usize> VerletList<D> {
     #[inline(always)]
     pub fn neighbours(&self, i: usize) -> impl Iterator<Item = u32> + '_ {
         let pad = self.pad();
-        self.signed_pairs(i)
+        let (block, k) = self.incoming_block(i / GROUP);
+        let _ = k;
+        block
             .iter()
+            .skip(i % GROUP)
+            .step_by(GROUP)
             .take_while(move |&&p| p != pad)
-            .map(|&p| {
-                let q = (p & !SECOND) as usize;
-                if p & SECOND != 0 {
-                    self.half_first[q]
-                } else {
-                    self.half[q]
-                }
-            })
+            .map(|&p| self.half_first[p as usize])
+            .chain(self.half_neighbours(i).iter().copied())
     }
 
-    /// i's gather row: [`Self::width`] signed pair ids, padded with [`Self::pad`].
+    /// Group g's block of incoming pair ids and its row length (see the field's comment).
     #[inline(always)]
-    pub fn signed_pairs(&self, i: usize) -> &[u32] {
-        &self.gather[i * self.width..(i + 1) * self.width]
+    pub fn incoming_block(&self, g: usize) -> (&[u32], usize) {
+        let b = &self.gather_in[self.in_start[g] as usize..self.in_start[g + 1] as usize];
+        (b, b.len() / GROUP)
     }
 
-    /// Length of every gather row: the largest number of neighbours of a particle.
-    pub fn width(&self) -> usize {
-        self.width
+    /// Group g's block of own pair ids and its row length.
+    #[inline(always)]
+    pub fn own_block(&self, g: usize) -> (&[u32], usize) {
+        let b = &self.gather_own[self.own_start[g] as usize..self.own_start[g + 1] as usize];
+        (b, b.len() / GROUP)
     }
 
     /// The padding pair id: one past the last pair (its pair term is zero).
@@ -273,7 +278,10 @@ impl<const D: usize> VerletList<D> {
         4 * (self.hstart.capacity()
             + self.half.capacity()
             + self.half_first.capacity()
-            + self.gather.capacity())
+            + self.gather_in.capacity()
+            + self.in_start.capacity()
+            + self.gather_own.capacity()
+            + self.own_start.capacity())
             + self.x_build.capacity() * 8 * D
     }
 
@@ -372,36 +380,62 @@ impl<const D: usize> VerletList<D> {
                     let mut list = Vec::with_capacity(CHUNK * 4);
                     let mut st = [0usize; 13];
                     let mut ranges: Vec<std::ops::Range<usize>> = Vec::with_capacity(14);
+                    let mut fwd: Vec<std::ops::Range<usize>> = Vec::with_capacity(13);
+                    let mut fwd_cell = usize::MAX;
                     for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
                         let before = list.len();
                         let cell = keys[i] as usize;
                         let me = if sorted { i } else { slot[i] as usize };
                         // The candidates as runs of item positions, in stencil order; cells
                         // that follow each other in memory (the next cell in x, a row of three)
-                        // make one run.
+                        // make one run. The forward runs are the same for every particle of a
+                        // cell, so they are worked out once per cell.
+                        if cell != fwd_cell {
+                            fwd_cell = cell;
+                            fwd.clear();
+                            let m = grid.forward_stencil(&grid.coords(&pos[i]), &mut st);
+                            for &cell in &st[..m] {
+                                let r = cell_start[cell] as usize..cell_start[cell + 1] as usize;
+                                match fwd.last_mut() {
+                                    Some(last) if last.end == r.start => last.end = r.end,
+                                    _ => fwd.push(r),
+                                }
+                            }
+                        }
                         ranges.clear();
                         ranges.push(me + 1..cell_start[cell + 1] as usize);
-                        let m = grid.forward_stencil(&grid.coords(&pos[i]), &mut st);
-                        for &cell in &st[..m] {
-                            let r = cell_start[cell] as usize..cell_start[cell + 1] as usize;
+                        for r in &fwd {
                             match ranges.last_mut() {
                                 Some(last) if last.end == r.start => last.end = r.end,
-                                _ => ranges.push(r),
+                                _ => ranges.push(r.clone()),
                             }
                         }
                         // Every candidate is written and the length advances only for a
                         // close one: no branch on the outcome of each distance test.
                         let total: usize = ranges.iter().map(|r| r.len()).sum();
                         list.resize(before + total, 0);
-                        let mut k = before;
+                        let out = &mut list[before..];
+                        let xi = pos[i];
+                        let mut k = 0;
                         for r in &ranges {
-                            for q in r.clone() {
-                                let j = if sorted { q } else { items[q] as usize };
-                                list[k] = j as u32;
-                                k += usize::from(close(i, j));
+                            if sorted {
+                                for (j, xj) in (r.start..).zip(&pos[r.clone()]) {
+                                    let mut r2 = 0.0;
+                                    for a in 0..D {
+                                        let d = bx.image1(xi[a] - xj[a]);
+                                        r2 += d * d;
+                                    }
+                                    out[k] = j as u32;
+                                    k += usize::from(r2 < cut2(i, j));
+                                }
+                            } else {
+                                for &j in &items[r.clone()] {
+                                    out[k] = j;
+                                    k += usize::from(close(i, j as usize));
+                                }
                             }
                         }
-                        list.truncate(k);
+                        list.truncate(before + k);
                         counts.push((list.len() - before) as u32);
                     }
                     (counts, list)
@@ -459,54 +493,61 @@ impl<const D: usize> VerletList<D> {
     }
 
     /// The gather rows from the half rows: for each j, the pairs whose second particle it is,
-    /// in pair-id order, then its own pairs, then padding.
+    /// in pair-id order, and its own pairs, each padded to its group's longest row.
     fn transpose(&mut self, n: usize) {
         let m = self.half.len();
-        assert!(m < SECOND as usize, "fewer than 2^31 pairs");
-        let mut istart = vec![0u32; n + 1];
-        for &j in &self.half {
-            istart[j as usize + 1] += 1;
-        }
-        for i in 0..n {
-            istart[i + 1] += istart[i];
-        }
-        let mut incoming = vec![0u32; m];
-        let mut fill: Vec<u32> = istart[..n].to_vec();
-        for (p, &j) in self.half.iter().enumerate() {
-            let at = &mut fill[j as usize];
-            incoming[*at as usize] = p as u32;
-            *at += 1;
-        }
-        drop(fill);
-        let hstart = &self.hstart;
-        let width = (0..n)
-            .into_par_iter()
-            .map(|i| (istart[i + 1] - istart[i] + hstart[i + 1] - hstart[i]) as usize)
-            .max()
-            .unwrap_or(0);
-        self.width = width;
-        crate::fill_exact(&mut self.gather, n * width, 0);
-        if width == 0 {
-            return;
-        }
+        assert!(m < u32::MAX as usize, "fewer than 2^32 - 1 pairs");
         let pad = m as u32;
-        self.gather
-            .par_chunks_mut(width)
-            .enumerate()
-            .for_each(|(i, row)| {
-                let inc = &incoming[istart[i] as usize..istart[i + 1] as usize];
-                let own = hstart[i]..hstart[i + 1];
-                let mut k = 0;
-                for &p in inc {
-                    row[k] = p | SECOND;
-                    k += 1;
+        let groups = n.div_ceil(GROUP);
+        let mut count = vec![0u32; n];
+        for &j in &self.half {
+            count[j as usize] += 1;
+        }
+        let hstart = &self.hstart;
+        let widest = |len: &dyn Fn(usize) -> u32, g: usize| {
+            (g * GROUP..((g + 1) * GROUP).min(n))
+                .map(len)
+                .max()
+                .unwrap_or(0)
+        };
+        let starts = |len: &(dyn Fn(usize) -> u32 + Sync), out: &mut Vec<u32>| {
+            crate::reset_exact(out, groups + 1);
+            out.push(0);
+            let mut acc = 0u32;
+            for g in 0..groups {
+                acc += widest(len, g) * GROUP as u32;
+                out.push(acc);
+            }
+        };
+        starts(&|i| count[i], &mut self.in_start);
+        starts(&|i| hstart[i + 1] - hstart[i], &mut self.own_start);
+        // Incoming rows filled in pair-id order, so each comes out ascending.
+        crate::fill_exact(&mut self.gather_in, self.in_start[groups] as usize, pad);
+        self.gather_in.fill(pad);
+        count.fill(0);
+        for (p, &j) in self.half.iter().enumerate() {
+            let j = j as usize;
+            let at = self.in_start[j / GROUP] as usize + count[j] as usize * GROUP + j % GROUP;
+            self.gather_in[at] = p as u32;
+            count[j] += 1;
+        }
+        crate::fill_exact(&mut self.gather_own, self.own_start[groups] as usize, pad);
+        let own_start = &self.own_start;
+        let mut blocks = Vec::with_capacity(groups);
+        let mut rest = &mut self.gather_own[..];
+        for g in 0..groups {
+            let (b, r) = rest.split_at_mut((own_start[g + 1] - own_start[g]) as usize);
+            blocks.push(b);
+            rest = r;
+        }
+        blocks.into_par_iter().enumerate().for_each(|(g, block)| {
+            block.fill(pad);
+            for i in g * GROUP..((g + 1) * GROUP).min(n) {
+                for (e, p) in (hstart[i]..hstart[i + 1]).enumerate() {
+                    block[e * GROUP + i % GROUP] = p;
                 }
-                for p in own {
-                    row[k] = p;
-                    k += 1;
-                }
-                row[k..].fill(pad);
-            });
+            }
+        });
     }
 }
 

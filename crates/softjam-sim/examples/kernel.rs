@@ -111,8 +111,8 @@ fn go<const D: usize>(n: usize, phi: f64) {
     );
     let per = |x: f64| x / (steps as f64 * n as f64) * 1e9;
     println!(
-        "width {} d={D} n={n} pairs/particle(half)={:.2} force {:.1} ns/particle advance(+rebuild) {:.1} ns/particle rebuilds {} total {:.3e} particle-steps/s E/N {:.15e}",
-        s.list().width(), s.list().half_pairs() as f64 / n as f64,
+        "d={D} n={n} pairs/particle(half)={:.2} force {:.1} ns/particle advance(+rebuild) {:.1} ns/particle rebuilds {} total {:.3e} particle-steps/s E/N {:.15e}",
+        s.list().half_pairs() as f64 / n as f64,
         per(tf),
         per(ta),
         s.rebuilds() - b0,

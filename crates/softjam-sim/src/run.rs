@@ -104,6 +104,52 @@ pub fn run<const D: usize>(
                 last,
             });
         }
+        // Land exactly on the next frame time and on t_end.
+        let target = frames.next_after(t).map_or(c.t_end, |f| f.min(c.t_end));
+        // A fixed step with nothing to record from this configuration but diagnostics, and no
+        // end in sight: forces and the move in one sweep (the same numbers as the two-pass
+        // path below, which every other step takes).
+        if let TimeStep::Fixed(fixed) = plan.time_step {
+            let ends = t >= c.t_end || c.steps.is_some_and(|m| step >= m);
+            if !ends && !frames.contains(t) && !tracer_cfg.due(step, t) {
+                let lands = t + fixed >= target;
+                let dt = if lands { target - t } else { fixed };
+                let rebuilds = sys.rebuilds();
+                let s = sys.forces_and_advance(dt)?;
+                let v_max = s.force2_max.sqrt();
+                let energy = s.energy / n;
+                let at_rest = v_max == 0.0;
+                let d = Diagnostics {
+                    step,
+                    t,
+                    dt: if at_rest { 0.0 } else { dt },
+                    energy,
+                    v_rms: (s.force2 / n).sqrt(),
+                    v_max,
+                    dv_dt: prev.map_or(f64::NAN, |(t0, e0)| (energy - e0) / (t - t0)),
+                    z: s.contacts as f64 / n,
+                    rebuilds,
+                };
+                if step % diag_every == 0 || at_rest {
+                    for o in observers.iter_mut() {
+                        o.diagnostics(&d).map_err(SimError::Observer)?;
+                    }
+                }
+                if at_rest {
+                    // Nothing moved (every force is zero), so the state is that of this step.
+                    return Ok(RunSummary {
+                        steps: step,
+                        t,
+                        reason: StopReason::AtRest,
+                        last: d,
+                    });
+                }
+                prev = Some((t, energy));
+                t = if lands { target } else { t + dt };
+                step += 1;
+                continue;
+            }
+        }
         let s = sys.compute_forces();
         let v_max = s.force2_max.sqrt();
         let energy = s.energy / n;
@@ -116,8 +162,6 @@ pub fn run<const D: usize>(
         } else {
             None
         };
-        // Land exactly on the next frame time and on t_end.
-        let target = frames.next_after(t).map_or(c.t_end, |f| f.min(c.t_end));
         let mut dt = match plan.time_step {
             TimeStep::Fixed(dt) => dt,
             TimeStep::Adaptive { a, cap } => {

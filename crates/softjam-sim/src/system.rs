@@ -1,7 +1,10 @@
 //! The particle state in internal (cell-sorted) order and the two passes of an Euler step.
 
 use rayon::prelude::*;
-use softjam_core::fields::{force_pass, pair_inverse_diameters, ForceSums, PairScratch, CHUNK};
+use softjam_core::fields::{
+    euler_move, force_pass, force_pass_and_move, pair_inverse_diameters, ForceSums, Move,
+    PairScratch, CHUNK,
+};
 use softjam_core::neighbour::cell_order;
 use softjam_core::neighbour::RadiusQuery;
 use softjam_core::rng::{normal_pair, Purpose};
@@ -136,6 +139,33 @@ impl<const D: usize> System<D> {
         self.sums
     }
 
+    /// The forces at the current configuration (kept, with the system sums, which are
+    /// returned), then x ← x + Δt·F in the same sweep: what `compute_forces` and then
+    /// `advance(dt, None)` do, bit for bit, with one pass over the particles less. For a Δt
+    /// that does not depend on these forces (a fixed step).
+    pub fn forces_and_advance(&mut self, dt: f64) -> Result<ForceSums, NeighbourError> {
+        let (sums, max_d2) = force_pass_and_move(
+            &Harmonic,
+            &mut self.pos,
+            Move {
+                dt,
+                images: &mut self.img,
+                build_positions: self.list.build_positions(),
+            },
+            &self.list,
+            &self.inv_d,
+            &self.bx,
+            &mut self.forces,
+            &mut self.scratch,
+        );
+        self.sums = sums;
+        let half = 0.5 * self.list.skin();
+        if max_d2 > half * half {
+            self.rebuild()?;
+        }
+        Ok(sums)
+    }
+
     /// x ← x + Δt·F (+ √(2TΔt)·ξ when `noise` is given), wrapped; rebuilds the list when some
     /// particle moved more than half the skin since the last build.
     pub fn advance(&mut self, dt: f64, noise: Option<Noise>) -> Result<(), NeighbourError> {
@@ -160,13 +190,7 @@ impl<const D: usize> System<D> {
                     if let Some(n) = noise {
                         add_noise::<D>(&mut step, amp, n, ids[i]);
                     }
-                    for a in 0..D {
-                        let (y, w) = bx.wrap1(x[a] + step[a]);
-                        x[a] = y;
-                        im[a] += w;
-                    }
-                    let d = bx.delta(x, &x_build[i]);
-                    m = m.max(softjam_core::dot(&d, &d));
+                    m = m.max(euler_move(&bx, x, im, &step, &x_build[i]));
                 }
                 m
             })

@@ -273,3 +273,60 @@ fn tracer_samples_hold_each_tracer_neighbourhood() {
         }
     }
 }
+
+/// The fused force + move of fixed-step runs is the force pass followed by the Euler step, bit
+/// for bit, across list rebuilds, in d = 2 and 3.
+fn fused_step_is_the_two_pass_step<const D: usize>(n: usize, phi: f64) {
+    let radii = species_radii(n);
+    let l = box_length(D, &radii, phi);
+    let pos = softjam_sim::init::uniform_positions::<D>(n, l, 4);
+    let mut a = System::<D>::new(PeriodicBox::new(l), &pos, &radii, 0.3).expect("system");
+    let mut b = a.clone();
+    for step in 0..80 {
+        let sa = a.compute_forces();
+        a.advance(0.05, None).expect("advance");
+        let sb = b.forces_and_advance(0.05).expect("fused");
+        assert_eq!(format!("{sa:?}"), format!("{sb:?}"), "sums at step {step}");
+        assert_eq!(a.rebuilds(), b.rebuilds(), "step {step}");
+        assert_eq!(
+            a.frame(step, 0.0),
+            b.frame(step, 0.0),
+            "state after step {step}"
+        );
+    }
+    assert!(a.rebuilds() > 3, "the test should cross list rebuilds");
+}
+
+#[test]
+fn the_fused_step_is_the_two_pass_step_bit_for_bit() {
+    fused_step_is_the_two_pass_step::<2>(3000, 0.9);
+    fused_step_is_the_two_pass_step::<3>(3000, 0.7);
+}
+
+/// A fixed-step run (which takes the fused path between frames) with 1 and 2 threads.
+#[test]
+fn fixed_step_runs_are_bit_identical_for_one_and_two_threads() {
+    let go = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        let c = RunConfig {
+            n: 6000,
+            dt: Some(0.05),
+            t_end: 4.0,
+            seed: 9,
+            ..RunConfig::default()
+        };
+        pool.install(|| run_config(c, &Schedule::new(vec![1.0, 2.5, 4.0])))
+    };
+    let (a, sa) = go(1);
+    let (b, _) = go(2);
+    assert!(sa.last.rebuilds > 3, "the test should cross list rebuilds");
+    assert_eq!(a.diags.len(), b.diags.len());
+    for (x, y) in a.diags.iter().zip(&b.diags) {
+        assert_eq!(format!("{x:?}"), format!("{y:?}"));
+    }
+    assert_eq!(a.frames.len(), 3);
+    assert_eq!(a.frames, b.frames);
+}
