@@ -312,10 +312,7 @@ impl<const D: usize> VerletList<D> {
     ) -> Result<(), NeighbourError> {
         let skin = self.skin;
         let cutoff = Self::contact_cutoff(radii, skin);
-        self.build_with(pos, bx, cutoff, |i, j| {
-            let c = radii[i] + radii[j] + skin;
-            c * c
-        })
+        self.build_cut(pos, bx, cutoff, &RadiiCut { radii, skin })
     }
 
     /// Builds the list of pairs with r² < `cut2(i, j)`, where no pair cutoff exceeds `cutoff`.
@@ -329,6 +326,17 @@ impl<const D: usize> VerletList<D> {
     where
         F: Fn(usize, usize) -> f64 + Sync,
     {
+        self.build_cut(pos, bx, cutoff, &FnCut(cut2))
+    }
+
+    fn build_cut<C: PairCut>(
+        &mut self,
+        pos: &[Vector<D>],
+        bx: &PeriodicBox<D>,
+        cutoff: f64,
+        cut: &C,
+    ) -> Result<(), NeighbourError> {
+        let cut2 = |i: usize, j: usize| cut.cut2(i, j);
         Self::check_box(bx, cutoff)?;
         let n = pos.len();
         assert!(n < u32::MAX as usize, "fewer than 2^32 particles");
@@ -379,9 +387,10 @@ impl<const D: usize> VerletList<D> {
                     let mut counts = Vec::with_capacity(CHUNK);
                     let mut list = Vec::with_capacity(CHUNK * 4);
                     let mut st = [0usize; 13];
-                    let mut ranges: Vec<std::ops::Range<usize>> = Vec::with_capacity(14);
                     let mut fwd: Vec<std::ops::Range<usize>> = Vec::with_capacity(13);
                     let mut fwd_cell = usize::MAX;
+                    let mut fwd_total = 0;
+                    let mut buf = [0u32; 256];
                     for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
                         let before = list.len();
                         let cell = keys[i] as usize;
@@ -401,41 +410,31 @@ impl<const D: usize> VerletList<D> {
                                     _ => fwd.push(r),
                                 }
                             }
-                        }
-                        ranges.clear();
-                        ranges.push(me + 1..cell_start[cell + 1] as usize);
-                        for r in &fwd {
-                            match ranges.last_mut() {
-                                Some(last) if last.end == r.start => last.end = r.end,
-                                _ => ranges.push(r.clone()),
-                            }
+                            fwd_total = fwd.iter().map(|r| r.len()).sum();
                         }
                         // Every candidate is written and the length advances only for a
                         // close one: no branch on the outcome of each distance test.
-                        let total: usize = ranges.iter().map(|r| r.len()).sum();
-                        list.resize(before + total, 0);
-                        let out = &mut list[before..];
-                        let xi = pos[i];
-                        let mut k = 0;
-                        for r in &ranges {
-                            if sorted {
-                                for (j, xj) in (r.start..).zip(&pos[r.clone()]) {
-                                    let mut r2 = 0.0;
-                                    for a in 0..D {
-                                        let d = bx.image1(xi[a] - xj[a]);
-                                        r2 += d * d;
-                                    }
+                        let own = me + 1..cell_start[cell + 1] as usize;
+                        let total = own.len() + fwd_total;
+                        if sorted && total <= buf.len() {
+                            let mut k = scan_run(bx, pos, cut, i, own, &mut buf);
+                            for r in &fwd {
+                                k += scan_run(bx, pos, cut, i, r.clone(), &mut buf[k..]);
+                            }
+                            list.extend_from_slice(&buf[..k]);
+                        } else {
+                            list.resize(before + total, 0);
+                            let out = &mut list[before..];
+                            let mut k = 0;
+                            for r in std::iter::once(own).chain(fwd.iter().cloned()) {
+                                for q in r {
+                                    let j = if sorted { q } else { items[q] as usize };
                                     out[k] = j as u32;
-                                    k += usize::from(r2 < cut2(i, j));
-                                }
-                            } else {
-                                for &j in &items[r.clone()] {
-                                    out[k] = j;
-                                    k += usize::from(close(i, j as usize));
+                                    k += usize::from(close(i, j));
                                 }
                             }
+                            list.truncate(before + k);
                         }
-                        list.truncate(before + k);
                         counts.push((list.len() - before) as u32);
                     }
                     (counts, list)
@@ -549,6 +548,61 @@ impl<const D: usize> VerletList<D> {
             }
         });
     }
+}
+
+/// The squared cutoff of each pair.
+trait PairCut: Sync {
+    fn cut2(&self, i: usize, j: usize) -> f64;
+}
+
+/// (R_i + R_j + skin)², the simulator's list.
+struct RadiiCut<'a> {
+    radii: &'a [f64],
+    skin: f64,
+}
+
+impl PairCut for RadiiCut<'_> {
+    #[inline(always)]
+    fn cut2(&self, i: usize, j: usize) -> f64 {
+        let c = self.radii[i] + self.radii[j] + self.skin;
+        c * c
+    }
+}
+
+struct FnCut<F>(F);
+
+impl<F: Fn(usize, usize) -> f64 + Sync> PairCut for FnCut<F> {
+    #[inline(always)]
+    fn cut2(&self, i: usize, j: usize) -> f64 {
+        (self.0)(i, j)
+    }
+}
+
+/// Writes every j of `run` (particles in cell order) to `out` and keeps the close ones at the
+/// front; returns how many. Not inlined: as a function of its own its slices are known not to
+/// overlap `out`, so they stay in registers instead of being reloaded per candidate.
+#[inline(never)]
+fn scan_run<const D: usize, C: PairCut>(
+    bx: &PeriodicBox<D>,
+    pos: &[Vector<D>],
+    cut: &C,
+    i: usize,
+    run: std::ops::Range<usize>,
+    out: &mut [u32],
+) -> usize {
+    let xi = pos[i];
+    let mut k = 0;
+    let out = &mut out[..run.len()];
+    for (j, xj) in (run.start..).zip(&pos[run]) {
+        let mut r2 = 0.0;
+        for a in 0..D {
+            let d = bx.image1(xi[a] - xj[a]);
+            r2 += d * d;
+        }
+        out[k] = j as u32;
+        k += usize::from(r2 < cut.cut2(i, j));
+    }
+    k
 }
 
 /// All pairs j ≠ i with r² < cut2(i, j) by brute force, each row sorted: the reference for tests.

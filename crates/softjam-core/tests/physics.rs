@@ -109,6 +109,21 @@ fn list_matches_brute_force<const D: usize>(n: usize, phi: f64, skin: f64) {
     let bf = brute_force(&pos, &bx, |i, j| (radii[i] + radii[j] + skin).powi(2));
     assert_eq!(sorted_rows(&l), bf);
     assert!(l.pairs() > 0);
+    // Particles already in cell order (as the simulator keeps them) take the build's path
+    // without a sort; it must find the same pairs.
+    let cutoff = VerletList::<D>::contact_cutoff(&radii, skin);
+    let order = softjam_core::neighbour::cell_order(&pos, &bx, cutoff);
+    let pos: Vec<Vector<D>> = order.iter().map(|&o| pos[o as usize]).collect();
+    let radii: Vec<f64> = order.iter().map(|&o| radii[o as usize]).collect();
+    let l = list(&pos, &radii, &bx, skin);
+    let bf = brute_force(&pos, &bx, |i, j| (radii[i] + radii[j] + skin).powi(2));
+    assert_eq!(sorted_rows(&l), bf);
+    let pairs: usize = (0..l.len()).map(|i| l.neighbours(i).count()).sum();
+    assert_eq!(
+        pairs,
+        l.pairs(),
+        "each pair once in each of its two particles' rows"
+    );
 }
 
 #[test]
