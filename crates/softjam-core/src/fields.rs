@@ -173,7 +173,7 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
                 for a in 0..D {
                     step[a] = dt * f[a];
                 }
-                m = m.max(euler_move(bx, x, im, &step, b));
+                m = crate::max(m, euler_move(bx, x, im, &step, b));
             }
             (f2sum, f2max, m)
         })
@@ -207,7 +207,7 @@ fn force_sums<const D: usize>(forces: &[Vector<D>]) -> (f64, f64) {
     for fi in forces {
         let f2 = crate::dot(fi, fi);
         f2sum += f2;
-        f2max = f2max.max(f2);
+        f2max = crate::max(f2max, f2);
     }
     (f2sum, f2max)
 }
@@ -291,19 +291,20 @@ fn gather_forces<const D: usize>(
         let (inc, wi) = list.incoming_block(g);
         let (own, wo) = list.own_block(g);
         let mut f = [[0.0; D]; GROUP];
-        for e in 0..wi {
-            for k in 0..GROUP {
-                let q = &pair_force[inc[e * GROUP + k] as usize];
+        debug_assert_eq!((inc.len(), own.len()), (wi * GROUP, wo * GROUP));
+        for row in inc.chunks_exact(GROUP) {
+            for (fk, &p) in f.iter_mut().zip(row) {
+                let q = &pair_force[p as usize];
                 for a in 0..D {
-                    f[k][a] -= q[a];
+                    fk[a] -= q[a];
                 }
             }
         }
-        for e in 0..wo {
-            for k in 0..GROUP {
-                let q = &pair_force[own[e * GROUP + k] as usize];
+        for row in own.chunks_exact(GROUP) {
+            for (fk, &p) in f.iter_mut().zip(row) {
+                let q = &pair_force[p as usize];
                 for a in 0..D {
-                    f[k][a] += q[a];
+                    fk[a] += q[a];
                 }
             }
         }

@@ -29,6 +29,17 @@ pub fn dot<const D: usize>(a: &Vector<D>, b: &Vector<D>) -> f64 {
     s
 }
 
+/// max(a, b) for numbers that are never NaN, as one instruction (`f64::max` adds the NaN
+/// handling IEEE asks of it, three more on x86-64 at every pair).
+#[inline(always)]
+pub fn max(a: f64, b: f64) -> f64 {
+    if a > b {
+        a
+    } else {
+        b
+    }
+}
+
 /// Empties `v` and makes its capacity exactly `len` unless it is already within 25 % above:
 /// lists shrink a lot after the first steps from a random start, and amortised growth would
 /// otherwise keep up to twice the memory they need.

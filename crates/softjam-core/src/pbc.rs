@@ -25,15 +25,14 @@ impl<const D: usize> PeriodicBox<D> {
     }
 
     /// Minimum image of one component. Valid for |dx| < 1.5 L, which holds for any two wrapped
-    /// positions; written with comparisons because `f64::round` is a libm call on baseline x86-64.
+    /// positions; written with comparisons because `f64::round` is a libm call on baseline
+    /// x86-64, and as selects rather than branches, so that it compiles to masks the vector unit
+    /// can do for all components at once. dx − L, dx + L or dx exactly (± 0 adds nothing).
     #[inline(always)]
-    pub fn image1(&self, mut dx: f64) -> f64 {
-        if dx > self.half {
-            dx -= self.l;
-        } else if dx < -self.half {
-            dx += self.l;
-        }
-        dx
+    pub fn image1(&self, dx: f64) -> f64 {
+        let up = if dx > self.half { self.l } else { 0.0 };
+        let down = if dx < -self.half { self.l } else { 0.0 };
+        (dx - up) + down
     }
 
     /// Minimum-image displacement a − b.

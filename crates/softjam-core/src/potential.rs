@@ -69,8 +69,8 @@ impl PairPotential for Harmonic {
             for k in 0..W {
                 // r² = 0 (coincident centres) would divide by zero; their force is along a zero
                 // vector anyway.
-                let r = t[k].sqrt().max(1e-300);
-                let s = (1.0 - r * inv[k]).max(0.0);
+                let r = crate::max(t[k].sqrt(), 1e-300);
+                let s = crate::max(1.0 - r * inv[k], 0.0);
                 e[k] += s * s;
                 c[k] += u64::from(s > 0.0);
                 t[k] = 2.0 * inv[k] * s / r;
@@ -78,8 +78,8 @@ impl PairPotential for Harmonic {
         }
         for (k, t) in tail.iter_mut().enumerate() {
             let inv = inv_d[n - n % W + k];
-            let r = t.sqrt().max(1e-300);
-            let s = (1.0 - r * inv).max(0.0);
+            let r = crate::max(t.sqrt(), 1e-300);
+            let s = crate::max(1.0 - r * inv, 0.0);
             e[k] += s * s;
             c[k] += u64::from(s > 0.0);
             *t = 2.0 * inv * s / r;

@@ -29,6 +29,12 @@ fn go<const D: usize>(n: usize, phi: f64) {
     let bx = softjam_core::PeriodicBox::<D>::new(l);
     let pos = uniform_positions::<D>(n, l, 0);
     let mut s = System::<D>::new(bx, &pos, &radii, 0.3).expect("system");
+    if std::env::var("FUSED_ONLY").is_ok() {
+        for _ in 0..300 {
+            s.forces_and_advance(0.05).expect("step");
+        }
+        return;
+    }
     if std::env::var("BUILD_ONLY").is_ok() {
         let mut vl = softjam_core::VerletList::<D>::new(0.3);
         for _ in 0..300 {
