@@ -26,7 +26,7 @@ pub enum NeighbourError {
 /// Nearby particles then sit nearby in memory, which is what makes the force loop cache-friendly.
 pub fn cell_order<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut: f64) -> Vec<u32> {
     let grid = Grid::new(bx, r_cut);
-    let keys: Vec<u32> = pos.iter().map(|x| grid.cell_of(x)).collect();
+    let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
     let (cell_start, items) = grid.counting_sort(&keys);
     debug_assert_eq!(cell_start.len(), grid.cells() + 1);
     items
