@@ -182,9 +182,6 @@ mod tests {
     #[test]
     fn the_bin_table_spreads_each_lag_by_its_whole_weight_and_the_total_pairs_are_kept() {
         let l = 40.0;
-        let pos: Vec<[f64; 2]> = (0..400)
-            .map(|i| [f64::from(i % 20) * 2.0 + 0.3, f64::from(i / 20) * 2.0 + 0.7])
-            .collect();
         let g = Grid2::new(l, 1.0);
         // Out to r = 15 every lag with |m| h + √2 h < 15 keeps all of its weight.
         let table = g.bin_table(1.0, 0, 15);

@@ -292,23 +292,32 @@ fn gather_forces<const D: usize>(
         let (own, wo) = list.own_block(g);
         let mut f = [[0.0; D]; GROUP];
         debug_assert_eq!((inc.len(), own.len()), (wi * GROUP, wo * GROUP));
+        // Fixed-size rows and constant indices, so the accumulators stay in registers.
         for row in inc.chunks_exact(GROUP) {
-            for (fk, &p) in f.iter_mut().zip(row) {
-                let q = &pair_force[p as usize];
+            let Ok(row) = <&[u32; GROUP]>::try_from(row) else {
+                continue;
+            };
+            for k in 0..GROUP {
+                let q = &pair_force[row[k] as usize];
                 for a in 0..D {
-                    fk[a] -= q[a];
+                    f[k][a] -= q[a];
                 }
             }
         }
         for row in own.chunks_exact(GROUP) {
-            for (fk, &p) in f.iter_mut().zip(row) {
-                let q = &pair_force[p as usize];
+            let Ok(row) = <&[u32; GROUP]>::try_from(row) else {
+                continue;
+            };
+            for k in 0..GROUP {
+                let q = &pair_force[row[k] as usize];
                 for a in 0..D {
-                    fk[a] += q[a];
+                    f[k][a] += q[a];
                 }
             }
         }
-        fo.copy_from_slice(&f[..fo.len()]);
+        for (k, o) in fo.iter_mut().enumerate() {
+            *o = f[k];
+        }
     }
 }
 
