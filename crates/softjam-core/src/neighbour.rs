@@ -385,14 +385,15 @@ impl<const D: usize> VerletList<D> {
                 .into_par_iter()
                 .map(|c| {
                     let mut counts = Vec::with_capacity(CHUNK);
-                    let mut list = Vec::with_capacity(CHUNK * 4);
+                    // Rows written in place behind a cursor: the list is kept longer than its
+                    // content (zeros), so no copy and no fill per particle.
+                    let mut list = vec![0u32; CHUNK * 4];
+                    let mut w = 0;
                     let mut st = [0usize; 13];
                     let mut fwd: Vec<std::ops::Range<usize>> = Vec::with_capacity(13);
                     let mut fwd_cell = usize::MAX;
                     let mut fwd_total = 0;
-                    let mut buf = [0u32; 256];
                     for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                        let before = list.len();
                         let cell = keys[i] as usize;
                         let me = if sorted { i } else { slot[i] as usize };
                         // The candidates as runs of item positions, in stencil order; cells
@@ -412,31 +413,33 @@ impl<const D: usize> VerletList<D> {
                             }
                             fwd_total = fwd.iter().map(|r| r.len()).sum();
                         }
-                        // Every candidate is written and the length advances only for a
-                        // close one: no branch on the outcome of each distance test.
+                        // Every candidate is written and the cursor advances only for a close
+                        // one: no branch on the outcome of each distance test.
                         let own = me + 1..cell_start[cell + 1] as usize;
                         let total = own.len() + fwd_total;
-                        if sorted && total <= buf.len() {
-                            let mut k = scan_run(bx, pos, cut, i, own, &mut buf);
+                        if w + total > list.len() {
+                            list.resize(2 * list.len() + total, 0);
+                        }
+                        let out = &mut list[w..];
+                        let mut k = 0;
+                        if sorted {
+                            k += scan_run(bx, pos, cut, i, own, out);
                             for r in &fwd {
-                                k += scan_run(bx, pos, cut, i, r.clone(), &mut buf[k..]);
+                                k += scan_run(bx, pos, cut, i, r.clone(), &mut out[k..]);
                             }
-                            list.extend_from_slice(&buf[..k]);
                         } else {
-                            list.resize(before + total, 0);
-                            let out = &mut list[before..];
-                            let mut k = 0;
                             for r in std::iter::once(own).chain(fwd.iter().cloned()) {
                                 for q in r {
-                                    let j = if sorted { q } else { items[q] as usize };
-                                    out[k] = j as u32;
-                                    k += usize::from(close(i, j));
+                                    let j = items[q];
+                                    out[k] = j;
+                                    k += usize::from(close(i, j as usize));
                                 }
                             }
-                            list.truncate(before + k);
                         }
-                        counts.push((list.len() - before) as u32);
+                        w += k;
+                        counts.push(k as u32);
                     }
+                    list.truncate(w);
                     (counts, list)
                 })
                 .collect()
