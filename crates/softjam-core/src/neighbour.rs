@@ -469,12 +469,13 @@ impl<const D: usize> VerletList<D> {
             f = rest;
         }
         let hstart = &self.hstart;
-        half_parts
+        // Also the range of second particles each chunk's pairs reach, for the transpose.
+        let reach: Vec<(u32, u32)> = half_parts
             .into_par_iter()
             .zip(first_parts)
             .zip(&rows)
             .enumerate()
-            .for_each(|(c, ((hp, fp), (counts, list)))| {
+            .map(|(c, ((hp, fp), (counts, list)))| {
                 hp.copy_from_slice(list);
                 let mut k = 0;
                 for (i, &len) in (c * CHUNK..).zip(counts) {
@@ -485,9 +486,12 @@ impl<const D: usize> VerletList<D> {
                     hstart[c * CHUNK + counts.len()] - hstart[c * CHUNK],
                     k as u32
                 );
-            });
+                list.iter()
+                    .fold((u32::MAX, 0), |(lo, hi), &j| (lo.min(j), hi.max(j)))
+            })
+            .collect();
         drop(rows);
-        self.transpose(n);
+        self.transpose(n, &reach);
         crate::reset_exact(&mut self.x_build, n);
         self.x_build.extend_from_slice(pos);
         self.builds += 1;
@@ -495,44 +499,116 @@ impl<const D: usize> VerletList<D> {
     }
 
     /// The gather rows from the half rows: for each j, the pairs whose second particle it is,
-    /// in pair-id order, and its own pairs, each padded to its group's longest row.
-    fn transpose(&mut self, n: usize) {
+    /// in pair-id order, and its own pairs, each padded to its group's longest row. `reach`
+    /// holds, per chunk of holders, the smallest and largest second particle of its pairs.
+    fn transpose(&mut self, n: usize, reach: &[(u32, u32)]) {
         let m = self.half.len();
         assert!(m < u32::MAX as usize, "fewer than 2^32 - 1 pairs");
         let pad = m as u32;
         let groups = n.div_ceil(GROUP);
+        // The particles split into ranges of whole groups, worked on in parallel. A range
+        // reads the pairs of only those chunks of holders that reach into it (in cell order
+        // nearly all pairs point a little forward; the periodic wrap adds one row of cells),
+        // in pair-id order, so its rows come out ascending and the same for any split.
+        let span = (groups
+            .div_ceil(2 * rayon::current_num_threads().max(1))
+            .max(1024))
+            * GROUP;
+        let ranges: Vec<std::ops::Range<usize>> = (0..n.div_ceil(span))
+            .map(|t| t * span..((t + 1) * span).min(n))
+            .collect();
+        let (half, hstart) = (&self.half, &self.hstart);
+        let pairs_of =
+            |c: usize| hstart[c * CHUNK] as usize..hstart[((c + 1) * CHUNK).min(n)] as usize;
+        let sources = |r: &std::ops::Range<usize>| -> Vec<usize> {
+            reach
+                .iter()
+                .enumerate()
+                .filter(|(_, &(lo, hi))| {
+                    lo <= hi && (lo as usize) < r.end && (hi as usize) >= r.start
+                })
+                .map(|(c, _)| c)
+                .collect()
+        };
         let mut count = vec![0u32; n];
-        for &j in &self.half {
-            count[j as usize] += 1;
+        let mut pieces = Vec::with_capacity(ranges.len());
+        let mut rest = &mut count[..];
+        for r in &ranges {
+            let (a, b) = rest.split_at_mut(r.len());
+            pieces.push(a);
+            rest = b;
         }
-        let hstart = &self.hstart;
-        let widest = |len: &dyn Fn(usize) -> u32, g: usize| {
-            (g * GROUP..((g + 1) * GROUP).min(n))
-                .map(len)
-                .max()
-                .unwrap_or(0)
-        };
-        let starts = |len: &(dyn Fn(usize) -> u32 + Sync), out: &mut Vec<u32>| {
-            crate::reset_exact(out, groups + 1);
-            out.push(0);
-            let mut acc = 0u32;
-            for g in 0..groups {
-                acc += widest(len, g) * GROUP as u32;
-                out.push(acc);
+        pieces.into_par_iter().zip(&ranges).for_each(|(cnt, r)| {
+            for c in sources(r) {
+                for &j in &half[pairs_of(c)] {
+                    if let Some(x) = cnt.get_mut((j as usize).wrapping_sub(r.start)) {
+                        *x += 1;
+                    }
+                }
             }
-        };
-        starts(&|i| count[i], &mut self.in_start);
-        starts(&|i| hstart[i + 1] - hstart[i], &mut self.own_start);
+        });
+        let hstart = &self.hstart;
+        // Each group's longest rows, in parallel; then the block offsets.
+        let widths: Vec<(u32, u32)> = (0..groups)
+            .into_par_iter()
+            .map(|g| {
+                (g * GROUP..((g + 1) * GROUP).min(n)).fold((0, 0), |(a, b), i| {
+                    (a.max(count[i]), b.max(hstart[i + 1] - hstart[i]))
+                })
+            })
+            .collect();
+        crate::reset_exact(&mut self.in_start, groups + 1);
+        crate::reset_exact(&mut self.own_start, groups + 1);
+        let (mut a, mut b) = (0u32, 0u32);
+        self.in_start.push(0);
+        self.own_start.push(0);
+        for &(wi, wo) in &widths {
+            a += wi * GROUP as u32;
+            b += wo * GROUP as u32;
+            self.in_start.push(a);
+            self.own_start.push(b);
+        }
+        drop(widths);
         // Incoming rows filled in pair-id order, so each comes out ascending.
         crate::fill_exact(&mut self.gather_in, self.in_start[groups] as usize, pad);
-        self.gather_in.fill(pad);
-        count.fill(0);
-        for (p, &j) in self.half.iter().enumerate() {
-            let j = j as usize;
-            let at = self.in_start[j / GROUP] as usize + count[j] as usize * GROUP + j % GROUP;
-            self.gather_in[at] = p as u32;
-            count[j] += 1;
+        let in_start = &self.in_start;
+        let mut blocks = Vec::with_capacity(ranges.len());
+        let mut rest = &mut self.gather_in[..];
+        for r in &ranges {
+            let (g0, g1) = (r.start / GROUP, r.end.div_ceil(GROUP));
+            let (a, b) = rest.split_at_mut((in_start[g1] - in_start[g0]) as usize);
+            blocks.push(a);
+            rest = b;
         }
+        let mut pieces = Vec::with_capacity(ranges.len());
+        let mut rest = &mut count[..];
+        for r in &ranges {
+            let (a, b) = rest.split_at_mut(r.len());
+            pieces.push(a);
+            rest = b;
+        }
+        blocks
+            .into_par_iter()
+            .zip(pieces)
+            .zip(&ranges)
+            .for_each(|((block, cnt), r)| {
+                block.fill(pad);
+                cnt.fill(0);
+                let base = in_start[r.start / GROUP] as usize;
+                for c in sources(r) {
+                    let ps = pairs_of(c);
+                    for (p, &j) in ps.clone().zip(&half[ps]) {
+                        let j = j as usize;
+                        if let Some(x) = cnt.get_mut(j.wrapping_sub(r.start)) {
+                            let at = in_start[j / GROUP] as usize - base
+                                + *x as usize * GROUP
+                                + j % GROUP;
+                            block[at] = p as u32;
+                            *x += 1;
+                        }
+                    }
+                }
+            });
         crate::fill_exact(&mut self.gather_own, self.own_start[groups] as usize, pad);
         let own_start = &self.own_start;
         let mut blocks = Vec::with_capacity(groups);
