@@ -247,3 +247,28 @@ fn radius_queries_are_brute_force() {
         assert_eq!(got, bf[i]);
     }
 }
+
+/// The gather rows (which the transpose builds in parallel, by ranges of particles that depend
+/// on the thread count) are the same for any number of threads.
+#[test]
+fn gather_rows_do_not_depend_on_the_thread_count() {
+    let (pos, radii, bx) = random_config::<2>(40_000, 0.9, 11);
+    let cutoff = VerletList::<2>::contact_cutoff(&radii, 0.3);
+    let order = softjam_core::neighbour::cell_order(&pos, &bx, cutoff);
+    let pos: Vec<Vector<2>> = order.iter().map(|&o| pos[o as usize]).collect();
+    let radii: Vec<f64> = order.iter().map(|&o| radii[o as usize]).collect();
+    let rows = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        let l = pool.install(|| list(&pos, &radii, &bx, 0.3));
+        let groups = l.len().div_ceil(softjam_core::neighbour::GROUP);
+        (0..groups)
+            .map(|g| (l.incoming_block(g).0.to_vec(), l.own_block(g).0.to_vec()))
+            .collect::<Vec<_>>()
+    };
+    let one = rows(1);
+    assert_eq!(one, rows(3));
+    assert_eq!(one, rows(8));
+}
