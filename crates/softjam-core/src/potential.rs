@@ -66,14 +66,17 @@ impl PairPotential for Harmonic {
         let n = terms.len().min(inv_d.len());
         let (head, tail) = terms[..n].split_at_mut(n - n % W);
         for (t, inv) in head.chunks_exact_mut(W).zip(inv_d.chunks_exact(W)) {
+            // r² = 0 (coincident centres) would divide by zero; their force is along a zero
+            // vector anyway. 1e-150 keeps the product of two such r normal.
+            let r: [f64; W] = std::array::from_fn(|k| crate::max(t[k].sqrt(), 1e-150));
+            // One division for two pairs: 1/r_a = r_b / (r_a r_b).
+            let q: [f64; 2] = std::array::from_fn(|k| 1.0 / (r[k] * r[k + 2]));
+            let inv_r = [r[2] * q[0], r[3] * q[1], r[0] * q[0], r[1] * q[1]];
             for k in 0..W {
-                // r² = 0 (coincident centres) would divide by zero; their force is along a zero
-                // vector anyway.
-                let r = crate::max(t[k].sqrt(), 1e-300);
-                let s = crate::max(1.0 - r * inv[k], 0.0);
+                let s = crate::max(1.0 - r[k] * inv[k], 0.0);
                 e[k] += s * s;
                 c[k] += u64::from(s > 0.0);
-                t[k] = 2.0 * inv[k] * s / r;
+                t[k] = 2.0 * inv[k] * s * inv_r[k];
             }
         }
         for (k, t) in tail.iter_mut().enumerate() {
