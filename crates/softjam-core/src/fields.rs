@@ -71,18 +71,11 @@ fn split_by_chunk<'a, const D: usize, T>(
     buf: &'a mut [T],
 ) -> Vec<&'a mut [T]> {
     let chunks = n.div_ceil(CHUNK);
-    let mut pieces = Vec::with_capacity(chunks);
-    let mut rest = buf;
-    for c in 0..chunks {
-        let (lo, hi) = (
-            list.half_offset(c * CHUNK),
-            list.half_offset(((c + 1) * CHUNK).min(n)),
-        );
-        let (head, tail) = rest.split_at_mut(hi - lo);
-        pieces.push(head);
-        rest = tail;
-    }
-    pieces
+    crate::split_lengths(
+        buf,
+        (0..chunks)
+            .map(|c| list.half_offset(((c + 1) * CHUNK).min(n)) - list.half_offset(c * CHUNK)),
+    )
 }
 
 /// Scratch of the force pass: the pair force of every half-list pair, kept between steps so

@@ -29,6 +29,19 @@ pub fn dot<const D: usize>(a: &Vector<D>, b: &Vector<D>) -> f64 {
     s
 }
 
+/// `s` cut into consecutive pieces of the given lengths (the rest, if any, is left out), so
+/// that each can go to its own parallel task.
+pub fn split_lengths<T>(s: &mut [T], lengths: impl IntoIterator<Item = usize>) -> Vec<&mut [T]> {
+    let mut rest = s;
+    let mut pieces = Vec::new();
+    for len in lengths {
+        let (head, tail) = std::mem::take(&mut rest).split_at_mut(len);
+        pieces.push(head);
+        rest = tail;
+    }
+    pieces
+}
+
 /// max(a, b) for numbers that are never NaN, as one instruction (`f64::max` adds the NaN
 /// handling IEEE asks of it, three more on x86-64 at every pair).
 #[inline(always)]

@@ -457,17 +457,9 @@ impl<const D: usize> VerletList<D> {
         crate::fill_exact(&mut self.half, total, 0);
         crate::fill_exact(&mut self.half_first, total, 0);
         // Each chunk's rows copied into its own part of the flat arrays, in parallel.
-        let mut half_parts = Vec::with_capacity(chunks);
-        let mut first_parts = Vec::with_capacity(chunks);
-        let (mut h, mut f) = (&mut self.half[..], &mut self.half_first[..]);
-        for (_, list) in &rows {
-            let (a, rest) = h.split_at_mut(list.len());
-            half_parts.push(a);
-            h = rest;
-            let (a, rest) = f.split_at_mut(list.len());
-            first_parts.push(a);
-            f = rest;
-        }
+        let half_parts = crate::split_lengths(&mut self.half, rows.iter().map(|r| r.1.len()));
+        let first_parts =
+            crate::split_lengths(&mut self.half_first, rows.iter().map(|r| r.1.len()));
         let hstart = &self.hstart;
         // Also the range of second particles each chunk's pairs reach, for the transpose.
         let reach: Vec<(u32, u32)> = half_parts
@@ -531,13 +523,7 @@ impl<const D: usize> VerletList<D> {
                 .collect()
         };
         let mut count = vec![0u32; n];
-        let mut pieces = Vec::with_capacity(ranges.len());
-        let mut rest = &mut count[..];
-        for r in &ranges {
-            let (a, b) = rest.split_at_mut(r.len());
-            pieces.push(a);
-            rest = b;
-        }
+        let pieces = crate::split_lengths(&mut count, ranges.iter().map(|r| r.len()));
         pieces.into_par_iter().zip(&ranges).for_each(|(cnt, r)| {
             for c in sources(r) {
                 for &j in &half[pairs_of(c)] {
@@ -572,21 +558,13 @@ impl<const D: usize> VerletList<D> {
         // Incoming rows filled in pair-id order, so each comes out ascending.
         crate::fill_exact(&mut self.gather_in, self.in_start[groups] as usize, pad);
         let in_start = &self.in_start;
-        let mut blocks = Vec::with_capacity(ranges.len());
-        let mut rest = &mut self.gather_in[..];
-        for r in &ranges {
-            let (g0, g1) = (r.start / GROUP, r.end.div_ceil(GROUP));
-            let (a, b) = rest.split_at_mut((in_start[g1] - in_start[g0]) as usize);
-            blocks.push(a);
-            rest = b;
-        }
-        let mut pieces = Vec::with_capacity(ranges.len());
-        let mut rest = &mut count[..];
-        for r in &ranges {
-            let (a, b) = rest.split_at_mut(r.len());
-            pieces.push(a);
-            rest = b;
-        }
+        let blocks = crate::split_lengths(
+            &mut self.gather_in,
+            ranges
+                .iter()
+                .map(|r| (in_start[r.end.div_ceil(GROUP)] - in_start[r.start / GROUP]) as usize),
+        );
+        let pieces = crate::split_lengths(&mut count, ranges.iter().map(|r| r.len()));
         blocks
             .into_par_iter()
             .zip(pieces)
@@ -611,13 +589,10 @@ impl<const D: usize> VerletList<D> {
             });
         crate::fill_exact(&mut self.gather_own, self.own_start[groups] as usize, pad);
         let own_start = &self.own_start;
-        let mut blocks = Vec::with_capacity(groups);
-        let mut rest = &mut self.gather_own[..];
-        for g in 0..groups {
-            let (b, r) = rest.split_at_mut((own_start[g + 1] - own_start[g]) as usize);
-            blocks.push(b);
-            rest = r;
-        }
+        let blocks = crate::split_lengths(
+            &mut self.gather_own,
+            (0..groups).map(|g| (own_start[g + 1] - own_start[g]) as usize),
+        );
         blocks.into_par_iter().enumerate().for_each(|(g, block)| {
             block.fill(pad);
             for i in g * GROUP..((g + 1) * GROUP).min(n) {

@@ -47,6 +47,15 @@ fn run_config(c: RunConfig, frames: &Schedule) -> (Keep, softjam_sim::RunSummary
     (keep, s)
 }
 
+/// `f` on a pool of that many threads.
+fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("pool")
+        .install(f)
+}
+
 fn two_particles(r0: f64) -> (System<2>, f64) {
     let bx = PeriodicBox::<2>::new(20.0);
     let sys =
@@ -138,10 +147,6 @@ fn energy_never_rises_for_small_a_and_dv_dt_is_minus_v_rms_squared() {
 #[test]
 fn one_and_two_threads_are_bit_identical() {
     let go = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("pool");
         let c = RunConfig {
             n: 6000,
             a: 0.05,
@@ -149,7 +154,7 @@ fn one_and_two_threads_are_bit_identical() {
             seed: 8,
             ..RunConfig::default()
         };
-        pool.install(|| run_config(c, &Schedule::new(vec![1.0, 3.0])))
+        with_threads(threads, || run_config(c, &Schedule::new(vec![1.0, 3.0])))
     };
     let (a, sa) = go(1);
     let (b, _) = go(2);
@@ -307,10 +312,6 @@ fn the_fused_step_is_the_two_pass_step_bit_for_bit() {
 #[test]
 fn fixed_step_runs_are_bit_identical_for_one_and_two_threads() {
     let go = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("pool");
         let c = RunConfig {
             n: 6000,
             dt: Some(0.05),
@@ -318,7 +319,9 @@ fn fixed_step_runs_are_bit_identical_for_one_and_two_threads() {
             seed: 9,
             ..RunConfig::default()
         };
-        pool.install(|| run_config(c, &Schedule::new(vec![1.0, 2.5, 4.0])))
+        with_threads(threads, || {
+            run_config(c, &Schedule::new(vec![1.0, 2.5, 4.0]))
+        })
     };
     let (a, sa) = go(1);
     let (b, _) = go(2);
