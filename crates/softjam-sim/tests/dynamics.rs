@@ -156,8 +156,15 @@ fn one_and_two_threads_are_bit_identical() {
         };
         with_threads(threads, || run_config(c, &Schedule::new(vec![1.0, 3.0])))
     };
-    let (a, sa) = go(1);
-    let (b, _) = go(2);
+    assert_same_run(go(1), go(2));
+}
+
+/// Two runs (with 1 and 2 threads) that cross list rebuilds, the same bit for bit: every
+/// diagnostics row and every frame.
+fn assert_same_run(
+    (a, sa): (Keep, softjam_sim::RunSummary),
+    (b, _): (Keep, softjam_sim::RunSummary),
+) {
     assert!(sa.last.rebuilds > 3, "the test should cross list rebuilds");
     assert_eq!(a.diags.len(), b.diags.len());
     for (x, y) in a.diags.iter().zip(&b.diags) {
@@ -323,13 +330,7 @@ fn fixed_step_runs_are_bit_identical_for_one_and_two_threads() {
             run_config(c, &Schedule::new(vec![1.0, 2.5, 4.0]))
         })
     };
-    let (a, sa) = go(1);
-    let (b, _) = go(2);
-    assert!(sa.last.rebuilds > 3, "the test should cross list rebuilds");
-    assert_eq!(a.diags.len(), b.diags.len());
-    for (x, y) in a.diags.iter().zip(&b.diags) {
-        assert_eq!(format!("{x:?}"), format!("{y:?}"));
-    }
-    assert_eq!(a.frames.len(), 3);
-    assert_eq!(a.frames, b.frames);
+    let one = go(1);
+    assert_eq!(one.0.frames.len(), 3);
+    assert_same_run(one, go(2));
 }
