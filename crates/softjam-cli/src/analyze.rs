@@ -79,6 +79,9 @@ impl Ctx {
             ("input_messages_blake3".to_string(), hash_messages(&replay)?),
             ("input_truncated".to_string(), truncated.to_string()),
             ("frame_times".to_string(), format!("{frame_times:?}")),
+            // The box, so plots need not guess it from the coordinates.
+            ("box_side".to_string(), replay.header().box_side.to_string()),
+            ("dim".to_string(), replay.header().dim.to_string()),
         ];
         meta.extend(
             params

@@ -100,10 +100,17 @@ fn all_writes_every_table_with_provenance() {
     let chi: i64 = (0..ca.len()).filter_map(|k| ca.get(k)).map(i64::from).sum();
     assert_eq!(chi, 205 * frames as i64);
     // Provenance in the Parquet key-value metadata.
-    let keys: Vec<String> = metadata(&out.join("fields.parquet"))
-        .into_iter()
-        .map(|kv| kv.0)
-        .collect();
+    let md = metadata(&out.join("fields.parquet"));
+    // The box side, for plots (n = 2048 at the default φ = 0.9, d = 2).
+    let l: f64 = md
+        .iter()
+        .find(|kv| kv.0 == "box_side")
+        .and_then(|kv| kv.1.as_deref())
+        .and_then(|v| v.parse().ok())
+        .expect("box_side in the metadata");
+    let want = softjam_core::box_length(2, &softjam_core::species_radii(2048), 0.9);
+    assert!((l - want).abs() < 1e-12, "box_side {l} vs L = {want}");
+    let keys: Vec<String> = md.into_iter().map(|kv| kv.0).collect();
     for k in [
         "softjam_version",
         "input_messages_blake3",

@@ -196,8 +196,11 @@ fn fields_at(path: &Path, t: Option<f64>) -> Result<(f64, Vec<Vec<f64>>), Figure
     Ok((at, cols))
 }
 
-fn box_side_of(x: &[f64], y: &[f64]) -> f64 {
-    x.iter().chain(y).copied().fold(0.0, f64::max)
+/// The box side from the table's metadata; tables written before it was recorded give the
+/// largest coordinate, rounded up.
+fn box_side_of(path: &Path, x: &[f64], y: &[f64]) -> Result<f64, FigureError> {
+    Ok(crate::figure::table::box_side(path)?
+        .unwrap_or_else(|| x.iter().chain(y).copied().fold(0.0, f64::max).ceil()))
 }
 
 /// The letter's per-particle maps at one time: speed on a log scale centred on its mode, and
@@ -211,7 +214,7 @@ fn maps(
 ) -> Result<(), FigureError> {
     let (at, c) = fields_at(path, t)?;
     let (x, y, r, z) = (&c[1], &c[2], &c[9], &c[10]);
-    let l = box_side_of(x, y).ceil();
+    let l = box_side_of(path, x, y)?;
     let side = window.unwrap_or(120.0).min(l);
     let w = Window::new(side, x, y, z, r, l);
     let pick = |col: &Vec<f64>| w.rows.iter().map(|&i| col[i]).collect::<Vec<f64>>();
@@ -255,7 +258,7 @@ fn displacement(
         &["z"],
     )?;
     let z = c.pop().unwrap_or_default();
-    let l = box_side_of(&c[0], &c[1]).ceil();
+    let l = box_side_of(path, &c[0], &c[1])?;
     let side = window.unwrap_or(80.0).min(l);
     let w = Window::new(side, &c[0], &c[1], &z, &c[6], l);
     let d: Vec<(f64, f64)> = w.rows.iter().map(|&i| (c[2][i], c[3][i])).collect();

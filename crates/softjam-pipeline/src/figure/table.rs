@@ -58,6 +58,25 @@ pub fn read(path: &Path, names: &[&str]) -> Result<Vec<Vec<f64>>, FigureError> {
     read_some(path, names, &[])
 }
 
+/// The box side L a table's metadata records (`box_side`, written by `softjam-analyze`), if it
+/// has one.
+pub fn box_side(path: &Path) -> Result<Option<f64>, FigureError> {
+    let fail = |reason: String| FigureError::Table {
+        path: path.display().to_string(),
+        reason,
+    };
+    let f = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
+    let mut r = ParquetReader::new(f);
+    let md = r.get_metadata().map_err(|e| fail(e.to_string()))?;
+    Ok(md
+        .key_value_metadata()
+        .iter()
+        .flatten()
+        .find(|kv| kv.key == "box_side")
+        .and_then(|kv| kv.value.as_deref())
+        .and_then(|v| v.parse().ok()))
+}
+
 /// As [`read`], plus the `optional` columns after them, empty where the table has none (`z` in
 /// d = 2); the file is read once.
 pub fn read_some(
