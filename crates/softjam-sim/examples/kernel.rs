@@ -1,5 +1,7 @@
-//! Times the two halves of an Euler step (force pass, advance) on the peer protocol's state:
-//! `cargo run --release -p softjam-sim --example kernel -- [d] [n] [threads]`.
+//! Times the parts of an Euler step (force pass, advance, one list rebuild) on the peer
+//! protocol's state: `cargo run --release -p softjam-sim --example kernel -- [d] [n] [threads]`.
+//! With FUSED_ONLY=1 it only runs 300 fused fixed steps, with BUILD_ONLY=1 300 list builds:
+//! the loops to profile (perf, `valgrind --tool=callgrind`).
 use softjam_core::{box_length, species_radii};
 use softjam_sim::init::uniform_positions;
 use softjam_sim::System;
@@ -109,7 +111,7 @@ fn go<const D: usize>(n: usize, phi: f64) {
     }
     let tcur = t0.elapsed().as_secs_f64() / 200.0;
     println!(
-        "fused {:.1} ns/particle, current {:.1} ns/particle; E {:.15e} vs {:.15e}",
+        "full list, each pair twice, scalar {:.1} ns/particle; softjam's force pass {:.1} ns/particle; E {:.15e} vs {:.15e}",
         tfu / n as f64 * 1e9,
         tcur / n as f64 * 1e9,
         sums.0 / n as f64,
@@ -127,7 +129,8 @@ fn go<const D: usize>(n: usize, phi: f64) {
     );
 }
 
-/// Prototype: fused full-list force pass.
+/// The alternative the force pass was measured against: a full list, each pair computed from
+/// both sides, no pair buffer (slower here: the square roots and divisions double).
 pub fn full_list<const D: usize>(s: &System<D>) -> (Vec<u32>, Vec<u32>) {
     let n = s.len();
     let mut start = vec![0u32; n + 1];
