@@ -26,3 +26,21 @@ pub fn temp_dir(name: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap_or_else(|e| panic!("cannot create {}: {e}", d.display()));
     d
 }
+
+/// The client program named by environment variable `var` (set by `scripts/test`), or `None`
+/// after saying on stderr that the test is skipped and why (`how`: how the variable gets set).
+pub fn client(var: &str, how: &str) -> Option<std::ffi::OsString> {
+    let v = std::env::var_os(var);
+    if v.is_none() {
+        eprintln!("skipped: {var} is not set ({how})");
+    }
+    v
+}
+
+/// Rerun's command line, from the project venv (`SOFTJAM_RERUN`).
+pub fn rerun() -> Option<std::ffi::OsString> {
+    client(
+        "SOFTJAM_RERUN",
+        "scripts/test installs rerun-sdk into its venv and sets it",
+    )
+}

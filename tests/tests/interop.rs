@@ -7,8 +7,10 @@ use std::process::Command;
 
 #[test]
 fn python_mcap_reads_every_topic() {
-    let Some(python) = std::env::var_os("SOFTJAM_PYTHON") else {
-        eprintln!("skipped: SOFTJAM_PYTHON is not set (scripts/test makes a venv with mcap and mcap-protobuf-support and sets it)");
+    let Some(python) = softjam_tests::client(
+        "SOFTJAM_PYTHON",
+        "scripts/test makes a venv with mcap and mcap-protobuf-support and sets it",
+    ) else {
         return;
     };
     let dir = temp_dir("interop");

@@ -7,8 +7,7 @@ use std::process::Command;
 
 #[test]
 fn rerun_mcap_convert_finds_the_schemas_and_the_points() {
-    let Some(rerun) = std::env::var_os("SOFTJAM_RERUN") else {
-        eprintln!("skipped: SOFTJAM_RERUN is not set (scripts/test installs rerun-sdk into its venv and sets it)");
+    let Some(rerun) = softjam_tests::rerun() else {
         return;
     };
     let dir = temp_dir("rerun");

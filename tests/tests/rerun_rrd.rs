@@ -43,8 +43,7 @@ fn check_print(rrd: &Path, want: &[(&str, &str)]) {
 
 #[test]
 fn the_live_mirror_and_the_viewer_of_a_recording_save_rrd_files_rerun_reads() {
-    if std::env::var_os("SOFTJAM_RERUN").is_none() {
-        eprintln!("skipped: SOFTJAM_RERUN is not set (scripts/test installs rerun-sdk into its venv and sets it)");
+    if softjam_tests::rerun().is_none() {
         return;
     }
     let dir = temp_dir("rrd");
@@ -98,8 +97,7 @@ fn the_live_mirror_and_the_viewer_of_a_recording_save_rrd_files_rerun_reads() {
 
 #[test]
 fn the_live_mirror_streams_to_a_running_rerun_over_grpc() {
-    let Some(exe) = std::env::var_os("SOFTJAM_RERUN") else {
-        eprintln!("skipped: SOFTJAM_RERUN is not set (scripts/test installs rerun-sdk into its venv and sets it)");
+    let Some(exe) = softjam_tests::rerun() else {
         return;
     };
     let dir = temp_dir("grpc");

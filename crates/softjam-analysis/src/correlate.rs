@@ -319,6 +319,18 @@ pub const CELL: f64 = 1.0;
 /// two cores: N = 10⁵ at the φ = 0.9 density to r_max = 50 has 7.6×10⁷).
 pub const EXACT_PAIRS: f64 = 2e8;
 
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Method::Exact => write!(f, "exact"),
+            Method::Hybrid { split, cell } => write!(
+                f,
+                "hybrid (exact below r = {split}, FFT cells <= {cell:.3} beyond)"
+            ),
+        }
+    }
+}
+
 impl Method {
     /// Exact counting while the pairs within r_max number at most [`EXACT_PAIRS`] (and always in
     /// d = 3); beyond, the hybrid with grid cells of 0.4·√(N/10⁵), at most [`CELL`]. The FFT

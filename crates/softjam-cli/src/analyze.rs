@@ -513,12 +513,7 @@ pub fn correlate(a: &CorrelateArgs) -> Result<()> {
     }
     // What `auto` resolves to goes into every table's metadata.
     let h = ctx.replay.header();
-    let chosen = match method_for(a, h.dim as usize, h.n as usize, l.powi(h.dim as i32)) {
-        Method::Exact => "exact".to_string(),
-        Method::Hybrid { split, cell } => {
-            format!("hybrid (exact below r = {split}, FFT cells <= {cell:.3} beyond)")
-        }
-    };
+    let chosen = method_for(a, h.dim as usize, h.n as usize, l.powi(h.dim as i32)).to_string();
     println!("pair counting: {chosen}");
     ctx.meta.push(("method_used".to_string(), chosen));
     match ctx.replay.dim() {

@@ -152,10 +152,7 @@ pub fn main(a: &Args) -> Result<()> {
         "{:<46} {:>10.4}   ({})",
         format!("correlations to r_max = {} (auto)", a.r_max),
         t_auto,
-        match auto {
-            Method::Exact => "auto = exact".to_string(),
-            Method::Hybrid { cell, .. } => format!("auto = hybrid, FFT cells <= {cell:.3}"),
-        }
+        format!("auto = {auto}")
     );
     if let Some((t, dchi, dval)) = exact {
         println!(

@@ -285,31 +285,35 @@ fn gather_forces<const D: usize>(
         let (own, wo) = list.own_block(g);
         let mut f = [[0.0; D]; GROUP];
         debug_assert_eq!((inc.len(), own.len()), (wi * GROUP, wo * GROUP));
-        // Fixed-size rows and constant indices, so the accumulators stay in registers.
-        for row in inc.chunks_exact(GROUP) {
-            let Ok(row) = <&[u32; GROUP]>::try_from(row) else {
-                continue;
-            };
-            for k in 0..GROUP {
-                let q = &pair_force[row[k] as usize];
-                for a in 0..D {
-                    f[k][a] -= q[a];
-                }
-            }
+        accumulate_rows::<D, true>(&mut f, inc, pair_force);
+        accumulate_rows::<D, false>(&mut f, own, pair_force);
+        for (k, o) in fo.iter_mut().enumerate() {
+            *o = f[k];
         }
-        for row in own.chunks_exact(GROUP) {
-            let Ok(row) = <&[u32; GROUP]>::try_from(row) else {
-                continue;
-            };
-            for k in 0..GROUP {
-                let q = &pair_force[row[k] as usize];
-                for a in 0..D {
+    }
+}
+
+/// f[k] −= (or, without `SUBTRACT`, +=) the pair force of entry e·GROUP + k of a group's block,
+/// entry by entry. Fixed-size rows and constant indices, so the accumulators stay in registers.
+#[inline(always)]
+fn accumulate_rows<const D: usize, const SUBTRACT: bool>(
+    f: &mut [Vector<D>; GROUP],
+    block: &[u32],
+    pair_force: &[Vector<D>],
+) {
+    for row in block.chunks_exact(GROUP) {
+        let Ok(row) = <&[u32; GROUP]>::try_from(row) else {
+            continue;
+        };
+        for k in 0..GROUP {
+            let q = &pair_force[row[k] as usize];
+            for a in 0..D {
+                if SUBTRACT {
+                    f[k][a] -= q[a];
+                } else {
                     f[k][a] += q[a];
                 }
             }
-        }
-        for (k, o) in fo.iter_mut().enumerate() {
-            *o = f[k];
         }
     }
 }

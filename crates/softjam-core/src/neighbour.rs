@@ -87,7 +87,7 @@ impl<const D: usize> Grid<D> {
         self.index(&self.coords(x)) as u32
     }
 
-    /// Start offsets per cell of keys that are already in cell order.
+    /// Start offsets per cell: where each cell's particles begin once sorted by cell.
     fn cell_starts(&self, keys: &[u32]) -> Vec<u32> {
         let mut start = vec![0u32; self.cells() + 1];
         for &k in keys {
@@ -101,13 +101,7 @@ impl<const D: usize> Grid<D> {
 
     /// Returns (start offsets per cell, particle indices grouped by cell in index order).
     fn counting_sort(&self, keys: &[u32]) -> (Vec<u32>, Vec<u32>) {
-        let mut start = vec![0u32; self.cells() + 1];
-        for &k in keys {
-            start[k as usize + 1] += 1;
-        }
-        for c in 0..self.cells() {
-            start[c + 1] += start[c];
-        }
+        let start = self.cell_starts(keys);
         let mut fill = start.clone();
         let mut items = vec![0u32; keys.len()];
         for (i, &k) in keys.iter().enumerate() {
@@ -219,8 +213,7 @@ impl<const D: usize> VerletList<D> {
     #[inline(always)]
     pub fn neighbours(&self, i: usize) -> impl Iterator<Item = u32> + '_ {
         let pad = self.pad();
-        let (block, k) = self.incoming_block(i / GROUP);
-        let _ = k;
+        let (block, _) = self.incoming_block(i / GROUP);
         block
             .iter()
             .skip(i % GROUP)

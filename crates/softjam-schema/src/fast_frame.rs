@@ -28,38 +28,33 @@ fn fixed64(b: &[u8], at: &mut usize) -> Option<u64> {
     Some(u64::from_le_bytes(a))
 }
 
-fn rows_f64<const D: usize>(s: &[u8]) -> Option<Vec<Vector<D>>> {
-    if s.len() % (8 * D) != 0 {
+/// Packed little-endian floats of W bytes, D per row, as f64 rows.
+fn rows<const D: usize, const W: usize>(
+    s: &[u8],
+    value: impl Fn([u8; W]) -> f64,
+) -> Option<Vec<Vector<D>>> {
+    if s.len() % (W * D) != 0 {
         return None;
     }
     Some(
-        s.chunks_exact(8 * D)
+        s.chunks_exact(W * D)
             .map(|c| {
                 std::array::from_fn(|k| {
-                    let mut a = [0u8; 8];
-                    a.copy_from_slice(&c[8 * k..8 * k + 8]);
-                    f64::from_le_bytes(a)
+                    let mut a = [0u8; W];
+                    a.copy_from_slice(&c[W * k..W * k + W]);
+                    value(a)
                 })
             })
             .collect(),
     )
 }
 
+fn rows_f64<const D: usize>(s: &[u8]) -> Option<Vec<Vector<D>>> {
+    rows::<D, 8>(s, f64::from_le_bytes)
+}
+
 fn rows_f32<const D: usize>(s: &[u8]) -> Option<Vec<Vector<D>>> {
-    if s.len() % (4 * D) != 0 {
-        return None;
-    }
-    Some(
-        s.chunks_exact(4 * D)
-            .map(|c| {
-                std::array::from_fn(|k| {
-                    let mut a = [0u8; 4];
-                    a.copy_from_slice(&c[4 * k..4 * k + 4]);
-                    f64::from(f32::from_le_bytes(a))
-                })
-            })
-            .collect(),
-    )
+    rows::<D, 4>(s, |a| f64::from(f32::from_le_bytes(a)))
 }
 
 fn rows_sint32<const D: usize>(s: &[u8], n: usize) -> Option<Vec<[i32; D]>> {

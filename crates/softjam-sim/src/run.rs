@@ -116,20 +116,17 @@ pub fn run<const D: usize>(
                 let dt = if lands { target - t } else { fixed };
                 let rebuilds = sys.rebuilds();
                 let s = sys.forces_and_advance(dt)?;
-                let v_max = s.force2_max.sqrt();
-                let energy = s.energy / n;
-                let at_rest = v_max == 0.0;
-                let d = Diagnostics {
+                let at_rest = s.force2_max == 0.0;
+                let d = diagnostics(
                     step,
                     t,
-                    dt: if at_rest { 0.0 } else { dt },
-                    energy,
-                    v_rms: (s.force2 / n).sqrt(),
-                    v_max,
-                    dv_dt: prev.map_or(f64::NAN, |(t0, e0)| (energy - e0) / (t - t0)),
-                    z: s.contacts as f64 / n,
+                    if at_rest { 0.0 } else { dt },
+                    &s,
+                    n,
+                    prev,
                     rebuilds,
-                };
+                );
+                let energy = d.energy;
                 if step % diag_every == 0 || at_rest {
                     for o in observers.iter_mut() {
                         o.diagnostics(&d).map_err(SimError::Observer)?;
@@ -173,17 +170,8 @@ pub fn run<const D: usize>(
         if lands {
             dt = target - t;
         }
-        let d = Diagnostics {
-            step,
-            t,
-            dt: if reason.is_some() { 0.0 } else { dt },
-            energy,
-            v_rms: (s.force2 / n).sqrt(),
-            v_max,
-            dv_dt: prev.map_or(f64::NAN, |(t0, e0)| (energy - e0) / (t - t0)),
-            z: s.contacts as f64 / n, // `contacts` counts each contact twice
-            rebuilds: sys.rebuilds(),
-        };
+        let step_dt = if reason.is_some() { 0.0 } else { dt };
+        let d = diagnostics(step, t, step_dt, &s, n, prev, sys.rebuilds());
         if step % diag_every == 0 || reason.is_some() {
             for o in observers.iter_mut() {
                 o.diagnostics(&d).map_err(SimError::Observer)?;
@@ -213,5 +201,29 @@ pub fn run<const D: usize>(
         prev = Some((t, energy));
         t = if lands { target } else { t + dt };
         step += 1;
+    }
+}
+
+/// The diagnostics row of a step from the force sums at its start.
+fn diagnostics(
+    step: u64,
+    t: f64,
+    dt: f64,
+    s: &softjam_core::fields::ForceSums,
+    n: f64,
+    prev: Option<(f64, f64)>,
+    rebuilds: u64,
+) -> Diagnostics {
+    let energy = s.energy / n;
+    Diagnostics {
+        step,
+        t,
+        dt,
+        energy,
+        v_rms: (s.force2 / n).sqrt(),
+        v_max: s.force2_max.sqrt(),
+        dv_dt: prev.map_or(f64::NAN, |(t0, e0)| (energy - e0) / (t - t0)),
+        z: s.contacts as f64 / n, // `contacts` counts each contact twice
+        rebuilds,
     }
 }
