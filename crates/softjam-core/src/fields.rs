@@ -22,48 +22,6 @@ pub struct ForceSums {
     pub contacts: u64,
 }
 
-/// 1/D_ij for every pair of the half list, in pair-id order; recomputed after each list build
-/// so the force pass needs no division by D.
-pub fn pair_inverse_diameters<const D: usize>(
-    radii: &[f64],
-    list: &VerletList<D>,
-    out: &mut Vec<f64>,
-) {
-    crate::fill_exact(out, list.half_pairs(), 0.0);
-    let n = radii.len();
-    for_each_chunk_of_pairs(list, n, out, |c, piece| {
-        let mut k = 0;
-        for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-            for &j in list.half_neighbours(i) {
-                piece[k] = 1.0 / (radii[i] + radii[j as usize]);
-                k += 1;
-            }
-        }
-    });
-}
-
-/// Runs `f(chunk, pair slice)` in parallel over chunks of particles, each with the part of a
-/// per-pair buffer that holds its half rows.
-fn for_each_chunk_of_pairs<const D: usize, T, R, F>(
-    list: &VerletList<D>,
-    n: usize,
-    buf: &mut [T],
-    f: F,
-) -> Vec<R>
-where
-    T: Send,
-    R: Send,
-    F: Fn(usize, &mut [T]) -> R + Sync,
-{
-    split_by_chunk(list, n, buf)
-        .into_iter()
-        .enumerate()
-        .collect::<Vec<_>>()
-        .into_par_iter()
-        .map(|(c, p)| f(c, p))
-        .collect()
-}
-
 /// The per-pair buffer cut at the half-row boundaries of each chunk of particles.
 fn split_by_chunk<'a, const D: usize, T>(
     list: &VerletList<D>,
@@ -78,17 +36,25 @@ fn split_by_chunk<'a, const D: usize, T>(
     )
 }
 
-/// Scratch of the force pass: the pair force of every half-list pair, kept between steps so
-/// the step loop does not allocate.
+/// Scratch of the force pass, kept between steps so the step loop does not allocate (and
+/// dropped at a list build, which invalidates it): the pair force of every half-list pair, and
+/// in d = 2 its 1/D_ij.
 #[derive(Clone, Debug, Default)]
 pub struct PairScratch<const D: usize> {
     pair_force: Vec<Vector<D>>,
+    inv_d: Vec<f64>,
 }
 
 impl<const D: usize> PairScratch<D> {
     pub fn bytes(&self) -> usize {
-        self.pair_force.capacity() * 8 * D
+        self.pair_force.capacity() * 8 * D + self.inv_d.capacity() * 8
     }
+
+    /// Whether 1/D_ij is kept per pair: one load, where D_ij = R_i + R_j is two loads and an
+    /// add, which the load ports feel (the d = 2 force pass is 10 % faster with it). It costs 8
+    /// bytes a pair: 19 bytes a particle in d = 2, and 36 in d = 3, where it would take the
+    /// peak above 300 bytes a particle (there D_ij is read from the radii, 8 % slower).
+    pub const KEEPS_INVERSE_DIAMETERS: bool = D == 2;
 }
 
 /// Pairs per block of pass 1: the block's distances and terms stay in L1. A multiple of the
@@ -99,18 +65,18 @@ const BLOCK: usize = 256;
 /// Pass 1 works once per unordered pair (i < j), a block of pairs at a time: the minimum-image
 /// vectors and r², then the pair terms −U′/r (a batch the compiler vectorises), then the pair
 /// force on i, stored once. Pass 2 gathers per particle over fixed-length rows: − the pairs
-/// where it is the second particle, then + the pairs of its own half row. Both passes have a fixed order. `inv_d` comes
-/// from [`pair_inverse_diameters`].
+/// where it is the second particle, then + the pairs of its own half row. Both passes have a
+/// fixed order.
 pub fn force_pass<const D: usize, P: PairPotential>(
     pot: &P,
     pos: &[Vector<D>],
+    radii: &[f64],
     list: &VerletList<D>,
-    inv_d: &[f64],
     bx: &PeriodicBox<D>,
     forces: &mut [Vector<D>],
     scratch: &mut PairScratch<D>,
 ) -> ForceSums {
-    let pair_sums = pair_pass(pot, pos, list, inv_d, bx, scratch);
+    let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
     let pair_force: &[Vector<D>] = &scratch.pair_force;
     let particle_sums: Vec<(f64, f64, f64)> = forces
         .par_chunks_mut(CHUNK)
@@ -142,13 +108,13 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     pot: &P,
     pos: &mut [Vector<D>],
     mv: Move<'_, D>,
+    radii: &[f64],
     list: &VerletList<D>,
-    inv_d: &[f64],
     bx: &PeriodicBox<D>,
     forces: &mut [Vector<D>],
     scratch: &mut PairScratch<D>,
 ) -> (ForceSums, f64) {
-    let pair_sums = pair_pass(pot, pos, list, inv_d, bx, scratch);
+    let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
     let pair_force: &[Vector<D>] = &scratch.pair_force;
     let dt = mv.dt;
     let particle_sums: Vec<(f64, f64, f64)> = forces
@@ -224,16 +190,22 @@ fn combine(pair_sums: &[(f64, u64)], particle_sums: &[(f64, f64, f64)]) -> Force
 fn pair_pass<const D: usize, P: PairPotential>(
     pot: &P,
     pos: &[Vector<D>],
+    radii: &[f64],
     list: &VerletList<D>,
-    inv_d: &[f64],
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
 ) -> Vec<(f64, u64)> {
     let n = pos.len();
+    // Of the same length as `pos`, so the bounds check of pos[i] covers radii[i] too.
+    let radii = &radii[..n];
     let m = list.half_pairs();
     // One entry past the pairs: the zero term that the padding of the gather rows points at.
     crate::fill_exact(&mut scratch.pair_force, m + 1, [0.0; D]);
     scratch.pair_force[m] = [0.0; D];
+    if PairScratch::<D>::KEEPS_INVERSE_DIAMETERS && scratch.inv_d.len() != m {
+        fill_inverse_diameters(radii, list, &mut scratch.inv_d);
+    }
+    let kept = &scratch.inv_d;
     let pieces = split_by_chunk(list, n, &mut scratch.pair_force[..m]);
     let pair_sums: Vec<(f64, u64)> = pieces
         .into_par_iter()
@@ -244,19 +216,33 @@ fn pair_pass<const D: usize, P: PairPotential>(
             let lo = list.half_offset(c * CHUNK);
             let firsts = &list.pair_firsts()[lo..lo + out.len()];
             let seconds = &list.pair_seconds()[lo..lo + out.len()];
-            let inv = &inv_d[lo..lo + out.len()];
+            let kept = kept.get(lo..lo + out.len());
             let mut lanes = Lanes::default();
             let mut r2 = [0.0f64; BLOCK];
             let mut d = [[0.0f64; D]; BLOCK];
+            let mut diam = [0.0f64; BLOCK];
             for (b, fo) in out.chunks_mut(BLOCK).enumerate() {
                 let k0 = b * BLOCK;
                 let len = fo.len();
-                for k in 0..len {
-                    let (i, j) = (firsts[k0 + k] as usize, seconds[k0 + k] as usize);
-                    d[k] = bx.delta(&pos[i], &pos[j]);
-                    r2[k] = crate::dot(&d[k], &d[k]);
+                match kept {
+                    Some(inv_d) => {
+                        for k in 0..len {
+                            let (i, j) = (firsts[k0 + k] as usize, seconds[k0 + k] as usize);
+                            d[k] = bx.delta(&pos[i], &pos[j]);
+                            r2[k] = crate::dot(&d[k], &d[k]);
+                        }
+                        pot.batch(&mut r2[..len], &inv_d[k0..k0 + len], &mut lanes);
+                    }
+                    None => {
+                        for k in 0..len {
+                            let (i, j) = (firsts[k0 + k] as usize, seconds[k0 + k] as usize);
+                            d[k] = bx.delta(&pos[i], &pos[j]);
+                            r2[k] = crate::dot(&d[k], &d[k]);
+                            diam[k] = radii[i] + radii[j];
+                        }
+                        pot.batch_from_diameters(&mut r2[..len], &diam[..len], &mut lanes);
+                    }
                 }
-                pot.batch(&mut r2[..len], &inv[k0..k0 + len], &mut lanes);
                 for k in 0..len {
                     for a in 0..D {
                         fo[k][a] = d[k][a] * r2[k];
@@ -267,6 +253,23 @@ fn pair_pass<const D: usize, P: PairPotential>(
         })
         .collect();
     pair_sums
+}
+
+/// 1/D_ij for every pair of the half list, in pair-id order.
+fn fill_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D>, out: &mut Vec<f64>) {
+    let n = radii.len();
+    crate::fill_exact(out, list.half_pairs(), 0.0);
+    split_by_chunk(list, n, out)
+        .into_par_iter()
+        .enumerate()
+        .for_each(|(c, piece)| {
+            let lo = list.half_offset(c * CHUNK);
+            let firsts = &list.pair_firsts()[lo..lo + piece.len()];
+            let seconds = &list.pair_seconds()[lo..lo + piece.len()];
+            for ((x, &i), &j) in piece.iter_mut().zip(firsts).zip(seconds) {
+                *x = 1.0 / (radii[i as usize] + radii[j as usize]);
+            }
+        });
 }
 
 /// F_i for the particles `first..first + out.len()` (`first` a multiple of [`GROUP`]): minus
@@ -282,11 +285,22 @@ fn gather_forces<const D: usize>(
     for (g, fo) in out.chunks_mut(GROUP).enumerate() {
         let g = first / GROUP + g;
         let (inc, wi) = list.incoming_block(g);
-        let (own, wo) = list.own_block(g);
         let mut f = [[0.0; D]; GROUP];
-        debug_assert_eq!((inc.len(), own.len()), (wi * GROUP, wo * GROUP));
+        debug_assert_eq!(inc.len(), wi * GROUP);
         accumulate_rows::<D, true>(&mut f, inc, pair_force);
-        accumulate_rows::<D, false>(&mut f, own, pair_force);
+        if VerletList::<D>::STORES_OWN_ROWS {
+            accumulate_rows::<D, false>(&mut f, list.own_block(g).0, pair_force);
+        } else {
+            let (base, len) = list.own_rows(g);
+            let pad = list.pad();
+            let wo = len.iter().copied().fold(0, u32::max);
+            for e in 0..wo {
+                // Past the end of a member's row: the zero pair term, as in the incoming rows.
+                let row: [u32; GROUP] =
+                    std::array::from_fn(|k| if e < len[k] { base[k] + e } else { pad });
+                add_row::<D, false>(&mut f, &row, pair_force);
+            }
+        }
         for (k, o) in fo.iter_mut().enumerate() {
             *o = f[k];
         }
@@ -305,14 +319,24 @@ fn accumulate_rows<const D: usize, const SUBTRACT: bool>(
         let Ok(row) = <&[u32; GROUP]>::try_from(row) else {
             continue;
         };
-        for k in 0..GROUP {
-            let q = &pair_force[row[k] as usize];
-            for a in 0..D {
-                if SUBTRACT {
-                    f[k][a] -= q[a];
-                } else {
-                    f[k][a] += q[a];
-                }
+        add_row::<D, SUBTRACT>(f, row, pair_force);
+    }
+}
+
+/// f[k] ∓= the pair force of pair row[k], for each member k of a group.
+#[inline(always)]
+fn add_row<const D: usize, const SUBTRACT: bool>(
+    f: &mut [Vector<D>; GROUP],
+    row: &[u32; GROUP],
+    pair_force: &[Vector<D>],
+) {
+    for k in 0..GROUP {
+        let q = &pair_force[row[k] as usize];
+        for a in 0..D {
+            if SUBTRACT {
+                f[k][a] -= q[a];
+            } else {
+                f[k][a] += q[a];
             }
         }
     }

@@ -59,7 +59,9 @@ pub fn max(a: f64, b: f64) -> f64 {
 pub fn reset_exact<T>(v: &mut Vec<T>, len: usize) {
     v.clear();
     if v.capacity() < len || v.capacity() > len + len / 4 + 64 {
-        *v = Vec::with_capacity(len);
+        // The old buffer goes first, so old and new are never held at once.
+        *v = Vec::new();
+        v.reserve_exact(len);
     }
 }
 

@@ -156,7 +156,7 @@ pub struct VerletList<const D: usize> {
     /// that of the group's longest row only. Block g spans `in_start[g]..in_start[g + 1]`.
     gather_in: Vec<u32>,
     in_start: Vec<u32>,
-    /// The same for each particle's own pairs.
+    /// The same for each particle's own pairs, kept in d = 2 only (see [`Self::STORES_OWN_ROWS`]).
     gather_own: Vec<u32>,
     own_start: Vec<u32>,
     x_build: Vec<Vector<D>>,
@@ -230,11 +230,29 @@ impl<const D: usize> VerletList<D> {
         (b, b.len() / GROUP)
     }
 
-    /// Group g's block of own pair ids and its row length.
+    /// Whether the own rows are stored as padded blocks of pair ids ([`Self::own_block`]). They
+    /// are `hstart[i]..hstart[i + 1]`, so the gather can also work the ids out
+    /// ([`Self::own_rows`]); storing them makes the d = 2 force pass 10 % faster, and in d = 3,
+    /// with twice the pairs per particle, would cost the 28 bytes a particle that keep the peak
+    /// under 300 (there it gains nothing measurable).
+    pub const STORES_OWN_ROWS: bool = D == 2;
+
+    /// Group g's block of own pair ids and its row length (with [`Self::STORES_OWN_ROWS`]).
     #[inline(always)]
     pub fn own_block(&self, g: usize) -> (&[u32], usize) {
         let b = &self.gather_own[self.own_start[g] as usize..self.own_start[g + 1] as usize];
         (b, b.len() / GROUP)
+    }
+
+    /// Group g's own rows: per member its first pair id and its row length (0 past the last
+    /// particle).
+    #[inline(always)]
+    pub fn own_rows(&self, g: usize) -> ([u32; GROUP], [u32; GROUP]) {
+        let n = self.len();
+        let at = |k: usize| self.hstart[(g * GROUP + k).min(n)];
+        let base: [u32; GROUP] = std::array::from_fn(at);
+        let len: [u32; GROUP] = std::array::from_fn(|k| at(k + 1) - base[k]);
+        (base, len)
     }
 
     /// The padding pair id: one past the last pair (its pair term is zero).
@@ -580,6 +598,11 @@ impl<const D: usize> VerletList<D> {
                     }
                 }
             });
+        if !Self::STORES_OWN_ROWS {
+            self.gather_own = Vec::new();
+            self.own_start = Vec::new();
+            return;
+        }
         crate::fill_exact(&mut self.gather_own, self.own_start[groups] as usize, pad);
         let own_start = &self.own_start;
         let blocks = crate::split_lengths(

@@ -40,13 +40,11 @@ fn force_is_minus_gradient<const D: usize>(n: usize, phi: f64) {
     let (pos, radii, bx) = random_config::<D>(n, phi, 11);
     let l = list(&pos, &radii, &bx, 0.3);
     let mut f = vec![[0.0; D]; n];
-    let mut inv_d = Vec::new();
-    softjam_core::fields::pair_inverse_diameters(&radii, &l, &mut inv_d);
     let sums = force_pass(
         &Harmonic,
         &pos,
+        &radii,
         &l,
-        &inv_d,
         &bx,
         &mut f,
         &mut Default::default(),

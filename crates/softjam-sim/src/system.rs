@@ -2,8 +2,7 @@
 
 use rayon::prelude::*;
 use softjam_core::fields::{
-    euler_move, force_pass, force_pass_and_move, pair_inverse_diameters, ForceSums, Move,
-    PairScratch, CHUNK,
+    euler_move, force_pass, force_pass_and_move, ForceSums, Move, PairScratch, CHUNK,
 };
 use softjam_core::neighbour::cell_order;
 use softjam_core::neighbour::RadiusQuery;
@@ -26,8 +25,6 @@ pub struct System<const D: usize> {
     pub(crate) sums: ForceSums,
     /// Scratch for the per-pair terms of the force pass, kept to avoid allocating per step.
     scratch: PairScratch<D>,
-    /// 1/D_ij per half-list pair, rebuilt with the list.
-    inv_d: Vec<f64>,
 }
 
 impl<const D: usize> System<D> {
@@ -51,7 +48,6 @@ impl<const D: usize> System<D> {
             list: VerletList::new(skin),
             sums: ForceSums::default(),
             scratch: PairScratch::default(),
-            inv_d: Vec::new(),
         };
         s.rebuild()?;
         s.compute_forces();
@@ -107,12 +103,14 @@ impl<const D: usize> System<D> {
             + per(self.ids.capacity(), 4)
             + per(self.forces.capacity(), 8 * D)
             + self.scratch.bytes()
-            + self.inv_d.capacity() * 8
             + self.list.bytes()
     }
 
     /// Re-sorts the particles in cell order and rebuilds the Verlet list.
     pub fn rebuild(&mut self) -> Result<(), NeighbourError> {
+        // The pair forces are not needed across a build; freeing them first lets the sort's and
+        // the build's transient buffers take their place instead of adding to the peak.
+        self.scratch = PairScratch::default();
         let cutoff = VerletList::<D>::contact_cutoff(&self.radii, self.list.skin());
         let order = cell_order(&self.pos, &self.bx, cutoff);
         permute(&mut self.pos, &order);
@@ -120,8 +118,10 @@ impl<const D: usize> System<D> {
         permute(&mut self.radii, &order);
         permute(&mut self.ids, &order);
         permute(&mut self.forces, &order);
+        // The pair forces are not needed across a build; freeing them first lets the build's
+        // transient buffers take their place instead of adding to the peak.
+        //XX self.scratch = PairScratch::default();
         self.list.build(&self.pos, &self.radii, &self.bx)?;
-        pair_inverse_diameters(&self.radii, &self.list, &mut self.inv_d);
         Ok(())
     }
 
@@ -130,8 +130,8 @@ impl<const D: usize> System<D> {
         self.sums = force_pass(
             &Harmonic,
             &self.pos,
+            &self.radii,
             &self.list,
-            &self.inv_d,
             &self.bx,
             &mut self.forces,
             &mut self.scratch,
@@ -152,8 +152,8 @@ impl<const D: usize> System<D> {
                 images: &mut self.img,
                 build_positions: self.list.build_positions(),
             },
+            &self.radii,
             &self.list,
-            &self.inv_d,
             &self.bx,
             &mut self.forces,
             &mut self.scratch,
@@ -296,9 +296,7 @@ impl<const D: usize> System<D> {
             list,
             sums: ForceSums::default(),
             scratch: PairScratch::default(),
-            inv_d: Vec::new(),
         };
-        pair_inverse_diameters(&s.radii, &s.list, &mut s.inv_d);
         s.compute_forces();
         Ok(s)
     }
