@@ -112,23 +112,27 @@ impl<const D: usize> Grid<D> {
     }
 
     /// The (3^d − 1)/2 "forward" neighbour cells of c (offsets whose last non-zero component is
-    /// +1), in a fixed order, written into `out`; returns how many. With at least 3 cells per
-    /// side every unordered pair of adjacent cells appears exactly once. Wraps with compares:
-    /// an integer modulo here would cost more than the distance checks.
+    /// +1), in a fixed order, written into `out` with whether reaching them crosses the box
+    /// edge; returns how many. With at least 3 cells per side every unordered pair of adjacent
+    /// cells appears exactly once. Wraps with compares: an integer modulo here would cost more
+    /// than the distance checks.
     #[inline]
-    fn forward_stencil(&self, c: &[usize; D], out: &mut [usize; 13]) -> usize {
+    fn forward_stencil(&self, c: &[usize; D], out: &mut [(usize, bool); 13]) -> usize {
         for (slot, o) in out.iter_mut().zip(&self.forward) {
             let mut cc = [0; D];
+            let mut wraps = false;
             for k in 0..D {
                 let mut x = c[k] as isize + o[k];
                 if x < 0 {
                     x += self.nc as isize;
+                    wraps = true;
                 } else if x >= self.nc as isize {
                     x -= self.nc as isize;
+                    wraps = true;
                 }
                 cc[k] = x as usize;
             }
-            *slot = self.index(&cc);
+            *slot = (self.index(&cc), wraps);
         }
         self.forward.len()
     }
@@ -400,8 +404,8 @@ impl<const D: usize> VerletList<D> {
                     // content (zeros), so no copy and no fill per particle.
                     let mut list = vec![0u32; CHUNK * 4];
                     let mut w = 0;
-                    let mut st = [0usize; 13];
-                    let mut fwd: Vec<std::ops::Range<usize>> = Vec::with_capacity(13);
+                    let mut st = [(0usize, false); 13];
+                    let mut fwd: Vec<(std::ops::Range<usize>, bool)> = Vec::with_capacity(13);
                     let mut fwd_cell = usize::MAX;
                     let mut fwd_total = 0;
                     for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
@@ -410,19 +414,27 @@ impl<const D: usize> VerletList<D> {
                         // The candidates as runs of item positions, in stencil order; cells
                         // that follow each other in memory (the next cell in x, a row of three)
                         // make one run. The forward runs are the same for every particle of a
-                        // cell, so they are worked out once per cell.
+                        // cell, so they are worked out once per cell. A run that does not cross
+                        // the box edge needs no minimum image: with cells at least as wide as
+                        // the cutoff and at least three a side, a pair of neighbouring cells
+                        // closer than the cutoff through the edge would be more than two cells
+                        // apart inside the box, so the plain difference is the minimum image
+                        // whenever the pair can be close.
                         if cell != fwd_cell {
                             fwd_cell = cell;
                             fwd.clear();
                             let m = grid.forward_stencil(&grid.coords(&pos[i]), &mut st);
-                            for &cell in &st[..m] {
+                            for &(cell, wraps) in &st[..m] {
                                 let r = cell_start[cell] as usize..cell_start[cell + 1] as usize;
                                 match fwd.last_mut() {
-                                    Some(last) if last.end == r.start => last.end = r.end,
-                                    _ => fwd.push(r),
+                                    Some((last, w)) if last.end == r.start => {
+                                        last.end = r.end;
+                                        *w |= wraps;
+                                    }
+                                    _ => fwd.push((r, wraps)),
                                 }
                             }
-                            fwd_total = fwd.iter().map(|r| r.len()).sum();
+                            fwd_total = fwd.iter().map(|r| r.0.len()).sum();
                         }
                         // Every candidate is written and the cursor advances only for a close
                         // one: no branch on the outcome of each distance test.
@@ -434,12 +446,17 @@ impl<const D: usize> VerletList<D> {
                         let out = &mut list[w..];
                         let mut k = 0;
                         if sorted {
-                            k += scan_run(bx, pos, cut, i, own, out);
-                            for r in &fwd {
-                                k += scan_run(bx, pos, cut, i, r.clone(), &mut out[k..]);
+                            k += scan_run::<D, C, false>(bx, pos, cut, i, own, out);
+                            for (r, wraps) in &fwd {
+                                let out = &mut out[k..];
+                                k += if *wraps {
+                                    scan_run::<D, C, true>(bx, pos, cut, i, r.clone(), out)
+                                } else {
+                                    scan_run::<D, C, false>(bx, pos, cut, i, r.clone(), out)
+                                };
                             }
                         } else {
-                            for r in std::iter::once(own).chain(fwd.iter().cloned()) {
+                            for r in std::iter::once(own).chain(fwd.iter().map(|r| r.0.clone())) {
                                 for q in r {
                                     let j = items[q];
                                     out[k] = j;
@@ -650,9 +667,10 @@ impl<F: Fn(usize, usize) -> f64 + Sync> PairCut for FnCut<F> {
 
 /// Writes every j of `run` (particles in cell order) to `out` and keeps the close ones at the
 /// front; returns how many. Not inlined: as a function of its own its slices are known not to
-/// overlap `out`, so they stay in registers instead of being reloaded per candidate.
+/// overlap `out`, so they stay in registers instead of being reloaded per candidate. Without
+/// `WRAP` the plain difference is taken (a run that does not cross the box edge).
 #[inline(never)]
-fn scan_run<const D: usize, C: PairCut>(
+fn scan_run<const D: usize, C: PairCut, const WRAP: bool>(
     bx: &PeriodicBox<D>,
     pos: &[Vector<D>],
     cut: &C,
@@ -666,7 +684,8 @@ fn scan_run<const D: usize, C: PairCut>(
     for (j, xj) in (run.start..).zip(&pos[run]) {
         let mut r2 = 0.0;
         for a in 0..D {
-            let d = bx.image1(xi[a] - xj[a]);
+            let d = xi[a] - xj[a];
+            let d = if WRAP { bx.image1(d) } else { d };
             r2 += d * d;
         }
         out[k] = j as u32;
