@@ -446,8 +446,19 @@ impl<const D: usize> VerletList<D> {
                         let out = &mut list[w..];
                         let mut k = 0;
                         if sorted {
-                            k += scan_run::<D, C, false>(bx, pos, cut, i, own, out);
-                            for (r, wraps) in &fwd {
+                            // The rest of i's cell, and with it the next cell when that is the
+                            // first forward run (the neighbour in x, most often): one run.
+                            let (end, skip, wraps) = match fwd.first() {
+                                Some((r, wraps)) if r.start == own.end => (r.end, 1, *wraps),
+                                _ => (own.end, 0, false),
+                            };
+                            let head = own.start..end;
+                            k += if wraps {
+                                scan_run::<D, C, true>(bx, pos, cut, i, head, out)
+                            } else {
+                                scan_run::<D, C, false>(bx, pos, cut, i, head, out)
+                            };
+                            for (r, wraps) in &fwd[skip..] {
                                 let out = &mut out[k..];
                                 k += if *wraps {
                                     scan_run::<D, C, true>(bx, pos, cut, i, r.clone(), out)
