@@ -37,17 +37,29 @@ fn split_by_chunk<'a, const D: usize, T>(
 }
 
 /// Scratch of the force pass, kept between steps so the step loop does not allocate (and
-/// dropped at a list build, which invalidates it): the pair force of every half-list pair, and
-/// in d = 2 its 1/D_ij.
+/// dropped at a list build, which invalidates it): the pair force of every half-list pair, in
+/// d = 2 its 1/D_ij, and per block of pairs which components may need the minimum image.
 #[derive(Clone, Debug, Default)]
 pub struct PairScratch<const D: usize> {
     pair_force: Vec<Vector<D>>,
     inv_d: Vec<f64>,
+    /// Per block of pass 1, chunk after chunk: bit a set when a pair of the block may need
+    /// the minimum image in component a (see [`image_masks`]).
+    image: Vec<u8>,
+    /// The first block of each chunk in `image`.
+    image_at: Vec<u32>,
+    /// The list generation `inv_d` and `image` were derived from.
+    derived_from: Option<u64>,
+    /// Every block takes the minimum image in every component (the reference for tests).
+    full_image: bool,
 }
 
 impl<const D: usize> PairScratch<D> {
     pub fn bytes(&self) -> usize {
-        self.pair_force.capacity() * 8 * D + self.inv_d.capacity() * 8
+        self.pair_force.capacity() * 8 * D
+            + self.inv_d.capacity() * 8
+            + self.image.capacity()
+            + self.image_at.capacity() * 4
     }
 
     /// Whether 1/D_ij is kept per pair: one load, where D_ij = R_i + R_j is two loads and an
@@ -55,6 +67,15 @@ impl<const D: usize> PairScratch<D> {
     /// bytes a pair: 19 bytes a particle in d = 2, and 36 in d = 3, where it would take the
     /// peak above 300 bytes a particle (there D_ij is read from the radii, 8 % slower).
     pub const KEEPS_INVERSE_DIAMETERS: bool = D == 2;
+
+    /// A scratch whose force pass takes the minimum image of every pair in every component:
+    /// the reference the per-block shortcut is tested against.
+    pub fn with_full_image() -> Self {
+        Self {
+            full_image: true,
+            ..Self::default()
+        }
+    }
 }
 
 /// Pairs per block of pass 1: the block's distances and terms stay in L1. A multiple of the
@@ -202,10 +223,15 @@ fn pair_pass<const D: usize, P: PairPotential>(
     // One entry past the pairs: the zero term that the padding of the gather rows points at.
     crate::fill_exact(&mut scratch.pair_force, m + 1, [0.0; D]);
     scratch.pair_force[m] = [0.0; D];
-    if PairScratch::<D>::KEEPS_INVERSE_DIAMETERS && scratch.inv_d.len() != m {
-        fill_inverse_diameters(radii, list, &mut scratch.inv_d);
+    if scratch.derived_from != Some(list.generation()) {
+        if PairScratch::<D>::KEEPS_INVERSE_DIAMETERS {
+            fill_inverse_diameters(radii, list, &mut scratch.inv_d);
+        }
+        image_masks(list, bx, scratch);
+        scratch.derived_from = Some(list.generation());
     }
     let kept = &scratch.inv_d;
+    let (image, image_at) = (&scratch.image, &scratch.image_at);
     let pieces = split_by_chunk(list, n, &mut scratch.pair_force[..m]);
     let pair_sums: Vec<(f64, u64)> = pieces
         .into_par_iter()
@@ -217,6 +243,7 @@ fn pair_pass<const D: usize, P: PairPotential>(
             let firsts = &list.pair_firsts()[lo..lo + out.len()];
             let seconds = &list.pair_seconds()[lo..lo + out.len()];
             let kept = kept.get(lo..lo + out.len());
+            let image = &image[image_at[c] as usize..];
             let mut lanes = Lanes::default();
             let mut r2 = [0.0f64; BLOCK];
             let mut d = [[0.0f64; D]; BLOCK];
@@ -224,24 +251,24 @@ fn pair_pass<const D: usize, P: PairPotential>(
             for (b, fo) in out.chunks_mut(BLOCK).enumerate() {
                 let k0 = b * BLOCK;
                 let len = fo.len();
+                let ends = (&firsts[k0..k0 + len], &seconds[k0..k0 + len]);
+                let mut v = Vectors {
+                    d: &mut d,
+                    r2: &mut r2,
+                    diam: &mut diam,
+                };
+                let radii_too = kept.is_none();
+                match (image[b], radii_too) {
+                    (0, false) => v.fill::<0, false>(bx, pos, radii, ends),
+                    (1, false) => v.fill::<1, false>(bx, pos, radii, ends),
+                    (_, false) => v.fill::<ALL, false>(bx, pos, radii, ends),
+                    (0, true) => v.fill::<0, true>(bx, pos, radii, ends),
+                    (1, true) => v.fill::<1, true>(bx, pos, radii, ends),
+                    (_, true) => v.fill::<ALL, true>(bx, pos, radii, ends),
+                }
                 match kept {
-                    Some(inv_d) => {
-                        for k in 0..len {
-                            let (i, j) = (firsts[k0 + k] as usize, seconds[k0 + k] as usize);
-                            d[k] = bx.delta(&pos[i], &pos[j]);
-                            r2[k] = crate::dot(&d[k], &d[k]);
-                        }
-                        pot.batch(&mut r2[..len], &inv_d[k0..k0 + len], &mut lanes);
-                    }
-                    None => {
-                        for k in 0..len {
-                            let (i, j) = (firsts[k0 + k] as usize, seconds[k0 + k] as usize);
-                            d[k] = bx.delta(&pos[i], &pos[j]);
-                            r2[k] = crate::dot(&d[k], &d[k]);
-                            diam[k] = radii[i] + radii[j];
-                        }
-                        pot.batch_from_diameters(&mut r2[..len], &diam[..len], &mut lanes);
-                    }
+                    Some(inv_d) => pot.batch(&mut r2[..len], &inv_d[k0..k0 + len], &mut lanes),
+                    None => pot.batch_from_diameters(&mut r2[..len], &diam[..len], &mut lanes),
                 }
                 for k in 0..len {
                     for a in 0..D {
@@ -253,6 +280,104 @@ fn pair_pass<const D: usize, P: PairPotential>(
         })
         .collect();
     pair_sums
+}
+
+/// Every component needs the minimum image.
+const ALL: u8 = u8::MAX;
+
+/// A block's pair vectors r_i − r_j, their r² and (with `RADII`) D_ij = R_i + R_j.
+struct Vectors<'a, const D: usize> {
+    d: &'a mut [Vector<D>; BLOCK],
+    r2: &'a mut [f64; BLOCK],
+    diam: &'a mut [f64; BLOCK],
+}
+
+impl<const D: usize> Vectors<'_, D> {
+    /// For the pairs (firsts[k], seconds[k]), with the minimum image only in the components
+    /// of `IMAGE`'s bits: in the others it would give back the plain difference anyway
+    /// ([`image_masks`]), so the values are those of [`PeriodicBox::delta`] bit for bit.
+    #[inline(always)]
+    fn fill<const IMAGE: u8, const RADII: bool>(
+        &mut self,
+        bx: &PeriodicBox<D>,
+        pos: &[Vector<D>],
+        radii: &[f64],
+        (firsts, seconds): (&[u32], &[u32]),
+    ) {
+        for (k, (&i, &j)) in firsts.iter().zip(seconds).enumerate() {
+            let (i, j) = (i as usize, j as usize);
+            let (a, b) = (&pos[i], &pos[j]);
+            let d = &mut self.d[k];
+            for c in 0..D {
+                let x = a[c] - b[c];
+                d[c] = if IMAGE & (1 << c) != 0 {
+                    bx.image1(x)
+                } else {
+                    x
+                };
+            }
+            self.r2[k] = crate::dot(d, d);
+            if RADII {
+                self.diam[k] = radii[i] + radii[j];
+            }
+        }
+    }
+}
+
+/// Per block of pass 1, which components of its pair vectors may need the minimum image
+/// until the list's next build. Component a of pair (i, j) does not when at the build both
+/// particles sat at least a skin inside the box in a and |x_i,a − x_j,a| < L/2 − 2·skin: until
+/// the next build each moves less than half a skin (the rebuild criterion), so neither wraps
+/// in a and the plain difference stays under L/2, where the minimum image is the identity. In
+/// cell order most blocks are away from the faces of the box, where only the x rows end.
+fn image_masks<const D: usize>(
+    list: &VerletList<D>,
+    bx: &PeriodicBox<D>,
+    scratch: &mut PairScratch<D>,
+) {
+    let n = list.len();
+    let chunks = n.div_ceil(CHUNK);
+    let blocks = |c: usize| {
+        (list.half_offset(((c + 1) * CHUNK).min(n)) - list.half_offset(c * CHUNK)).div_ceil(BLOCK)
+    };
+    crate::reset_exact(&mut scratch.image_at, chunks + 1);
+    let mut at = 0u32;
+    scratch.image_at.push(0);
+    for c in 0..chunks {
+        at += blocks(c) as u32;
+        scratch.image_at.push(at);
+    }
+    crate::fill_exact(&mut scratch.image, at as usize, ALL);
+    if scratch.full_image {
+        scratch.image.fill(ALL);
+        return;
+    }
+    let xb = list.build_positions();
+    let margin = list.skin();
+    let (l, reach) = (bx.side(), 0.5 * bx.side() - 2.0 * margin);
+    let inside = |x: f64| x >= margin && x < l - margin;
+    let image_at = &scratch.image_at;
+    let pieces = crate::split_lengths(
+        &mut scratch.image,
+        (0..chunks).map(|c| (image_at[c + 1] - image_at[c]) as usize),
+    );
+    pieces.into_par_iter().enumerate().for_each(|(c, masks)| {
+        let lo = list.half_offset(c * CHUNK);
+        let hi = list.half_offset(((c + 1) * CHUNK).min(n));
+        let firsts = &list.pair_firsts()[lo..hi];
+        let seconds = &list.pair_seconds()[lo..hi];
+        for (b, mask) in masks.iter_mut().enumerate() {
+            let range = b * BLOCK..((b + 1) * BLOCK).min(hi - lo);
+            *mask = 0;
+            for (&i, &j) in firsts[range.clone()].iter().zip(&seconds[range]) {
+                let (a, b) = (&xb[i as usize], &xb[j as usize]);
+                for k in 0..D {
+                    let safe = inside(a[k]) && inside(b[k]) && (a[k] - b[k]).abs() < reach;
+                    *mask |= u8::from(!safe) << k;
+                }
+            }
+        }
+    });
 }
 
 /// 1/D_ij for every pair of the half list, in pair-id order.

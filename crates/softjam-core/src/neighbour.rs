@@ -165,7 +165,13 @@ pub struct VerletList<const D: usize> {
     own_start: Vec<u32>,
     x_build: Vec<Vector<D>>,
     builds: u64,
+    /// Different for every build of every list in the process, so that what was derived from
+    /// one build (the force pass's caches) can tell it is stale.
+    generation: u64,
 }
+
+/// The source of [`VerletList`] generations.
+static GENERATIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
 
 impl<const D: usize> VerletList<D> {
     pub fn new(skin: f64) -> Self {
@@ -182,6 +188,11 @@ impl<const D: usize> VerletList<D> {
     /// Number of builds so far.
     pub fn builds(&self) -> u64 {
         self.builds
+    }
+
+    /// Identifies this build of this list (see the field).
+    pub fn generation(&self) -> u64 {
+        self.generation
     }
 
     /// Restores the build count of a checkpoint.
@@ -526,6 +537,7 @@ impl<const D: usize> VerletList<D> {
         crate::reset_exact(&mut self.x_build, n);
         self.x_build.extend_from_slice(pos);
         self.builds += 1;
+        self.generation = GENERATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         Ok(())
     }
 

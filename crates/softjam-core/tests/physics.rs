@@ -270,3 +270,75 @@ fn gather_rows_do_not_depend_on_the_thread_count() {
     assert_eq!(one, rows(3));
     assert_eq!(one, rows(8));
 }
+
+/// The force pass skips the minimum image in the components of a block of pairs that cannot
+/// cross a face of the box before the next build. After moves of up to half a skin (what the
+/// rebuild criterion allows), many across the faces of a small box, its forces and sums are
+/// those of the pass that takes the image everywhere, bit for bit.
+fn image_shortcut_is_exact<const D: usize>(n: usize, phi: f64) {
+    let (pos, radii, bx) = random_config::<D>(n, phi, 5);
+    let cutoff = VerletList::<D>::contact_cutoff(&radii, 0.3);
+    let order = softjam_core::neighbour::cell_order(&pos, &bx, cutoff);
+    let pos: Vec<Vector<D>> = order.iter().map(|&o| pos[o as usize]).collect();
+    let radii: Vec<f64> = order.iter().map(|&o| radii[o as usize]).collect();
+    let l = list(&pos, &radii, &bx, 0.3);
+    let mut crossed = 0;
+    for round in 0..4u64 {
+        // Random directions, lengths just under half the skin.
+        let moved: Vec<Vector<D>> = pos
+            .iter()
+            .enumerate()
+            .map(|(i, x)| {
+                let mut step = [0.0; D];
+                for k in 0..D {
+                    step[k] = uniform(round, Purpose::ThermalNoise, i as u64, k as u64) - 0.5;
+                }
+                let norm = softjam_core::dot(&step, &step).sqrt().max(1e-12);
+                let mut y = *x;
+                for k in 0..D {
+                    let (w, c) = bx.wrap1(x[k] + 0.1499 * step[k] / norm);
+                    y[k] = w;
+                    crossed += usize::from(c != 0);
+                }
+                y
+            })
+            .collect();
+        let mut fast = vec![[0.0; D]; n];
+        let mut reference = vec![[0.0; D]; n];
+        let a = force_pass(
+            &Harmonic,
+            &moved,
+            &radii,
+            &l,
+            &bx,
+            &mut fast,
+            &mut Default::default(),
+        );
+        let mut full = softjam_core::fields::PairScratch::with_full_image();
+        let b = force_pass(
+            &Harmonic,
+            &moved,
+            &radii,
+            &l,
+            &bx,
+            &mut reference,
+            &mut full,
+        );
+        assert_eq!(a, b);
+        assert!(fast
+            .iter()
+            .zip(&reference)
+            .all(|(x, y)| x.map(f64::to_bits) == y.map(f64::to_bits)));
+    }
+    assert!(crossed > 10, "the moves should cross the faces of the box");
+}
+
+#[test]
+fn image_shortcut_is_exact_2d() {
+    image_shortcut_is_exact::<2>(3000, 0.9);
+}
+
+#[test]
+fn image_shortcut_is_exact_3d() {
+    image_shortcut_is_exact::<3>(3000, 0.7);
+}
