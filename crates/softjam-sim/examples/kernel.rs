@@ -15,14 +15,16 @@ fn main() {
     let d = args.first().copied().unwrap_or(2);
     let n = args.get(1).copied().unwrap_or(1 << 14);
     let threads = args.get(2).copied().unwrap_or(1);
-    rayon::ThreadPoolBuilder::new()
+    // Inside the pool, as `softjam-sim run` and `bench` do: loops started from outside it
+    // wait on a condition variable, which costs more than a small force pass.
+    let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
-        .build_global()
+        .build()
         .expect("pool");
-    match d {
+    pool.install(|| match d {
         2 => go::<2>(n, 0.9),
         _ => go::<3>(n, 0.7),
-    }
+    });
 }
 
 fn go<const D: usize>(n: usize, phi: f64) {

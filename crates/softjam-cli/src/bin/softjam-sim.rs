@@ -88,33 +88,43 @@ fn real_main() -> Result<()> {
             if dry_run {
                 return dry(&plan);
             }
-            if plan.config.threads > 0 {
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(plan.config.threads)
-                    .build_global()?;
-            }
-            let o = run_plan(
-                &plan,
-                Outputs {
-                    mcap: out.as_deref(),
-                    csv: csv.as_deref(),
-                    view: target.as_ref().map(|t| (t, view.rerun_colour)),
-                },
-                quiet,
-                stop_flag()?,
-            )?;
+            let stop = stop_flag()?;
+            let o = pool(plan.config.threads)?.install(|| {
+                run_plan(
+                    &plan,
+                    Outputs {
+                        mcap: out.as_deref(),
+                        csv: csv.as_deref(),
+                        view: target.as_ref().map(|t| (t, view.rerun_colour)),
+                    },
+                    quiet,
+                    stop,
+                )
+            })?;
             summary(&o);
             Ok(())
         }
         Cmd::Inspect { file } => recording::inspect(&file),
         Cmd::Recover { input, output } => recording::recover(&input, &output),
         Cmd::Resume { input, out, quiet } => {
-            let o = softjam_cli::simulate::resume(&input, out.as_deref(), quiet, stop_flag()?)?;
+            let stop = stop_flag()?;
+            let o = pool(0)?
+                .install(|| softjam_cli::simulate::resume(&input, out.as_deref(), quiet, stop))?;
             summary(&o);
             Ok(())
         }
         Cmd::Bench(args) => softjam_cli::bench::main(&args),
     }
+}
+
+/// A pool of `threads` workers (0: one per core). The run loop is called inside it, on one of
+/// its workers: a parallel loop started from outside the pool waits for it on a condition
+/// variable, which cost 12 µs a loop here against 3 from inside (two threads; a force pass is
+/// two loops), a tenth of a step at N = 2^14.
+fn pool(threads: usize) -> Result<rayon::ThreadPool> {
+    Ok(rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?)
 }
 
 /// Ctrl-C and SIGTERM stop the run at the next step; it then writes a checkpoint and finishes
