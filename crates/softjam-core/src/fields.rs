@@ -177,8 +177,18 @@ pub fn euler_move<const D: usize>(
         x[a] = y;
         im[a] += w;
     }
-    let d = bx.delta(x, x_build);
-    crate::dot(&d, &d)
+    // The plain difference is the minimum image unless the particle crossed a face since the
+    // build (then some component, so the whole, exceeds L/2): the image only for those few.
+    let mut d2 = 0.0;
+    for a in 0..D {
+        let d = x[a] - x_build[a];
+        d2 += d * d;
+    }
+    if d2 > bx.half_side() * bx.half_side() {
+        let d = bx.delta(x, x_build);
+        d2 = crate::dot(&d, &d);
+    }
+    d2
 }
 
 /// (Σ |F_i|², max |F_i|²) of a chunk, in order.

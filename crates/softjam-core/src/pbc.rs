@@ -16,6 +16,12 @@ impl<const D: usize> PeriodicBox<D> {
         Self { l, half: 0.5 * l }
     }
 
+    /// L/2.
+    #[inline(always)]
+    pub fn half_side(&self) -> f64 {
+        self.half
+    }
+
     pub fn side(&self) -> f64 {
         self.l
     }
