@@ -27,9 +27,49 @@ pub enum NeighbourError {
 pub fn cell_order<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut: f64) -> Vec<u32> {
     let grid = Grid::new(bx, r_cut);
     let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
-    let (cell_start, items) = grid.counting_sort(&keys);
-    debug_assert_eq!(cell_start.len(), grid.cells() + 1);
-    items
+    stable_order(&keys, grid.cells())
+}
+
+/// The indices 0..n stably sorted by key (each below `cells`): a counting sort in parallel.
+/// Each piece of the keys counts its cells; a cell's items then start after those of the
+/// earlier cells and of the same cell in earlier pieces, so every piece scatters its own
+/// indices, and the order is the same for any number of pieces.
+fn stable_order(keys: &[u32], cells: usize) -> Vec<u32> {
+    use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
+    let n = keys.len();
+    let pieces = rayon::current_num_threads().clamp(1, n.div_ceil(8192).max(1));
+    let len = n.div_ceil(pieces).max(1);
+    let mut starts: Vec<Vec<u32>> = keys
+        .par_chunks(len)
+        .map(|ks| {
+            let mut count = vec![0u32; cells];
+            for &k in ks {
+                count[k as usize] += 1;
+            }
+            count
+        })
+        .collect();
+    let mut at = 0u32;
+    for cell in 0..cells {
+        for s in starts.iter_mut() {
+            let c = s[cell];
+            s[cell] = at;
+            at += c;
+        }
+    }
+    // Pieces write to interleaved places: relaxed atomic stores (plain stores on x86-64).
+    let items: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
+    keys.par_chunks(len)
+        .zip(starts.par_iter_mut())
+        .enumerate()
+        .for_each(|(p, (ks, next))| {
+            for (k, &key) in ks.iter().enumerate() {
+                let slot = &mut next[key as usize];
+                items[*slot as usize].store((p * len + k) as u32, Relaxed);
+                *slot += 1;
+            }
+        });
+    items.into_par_iter().map(AtomicU32::into_inner).collect()
 }
 
 /// Cells of side ≥ r_cut, at least 3 per side for the stencil to be correct; boxes narrower
@@ -535,7 +575,7 @@ impl<const D: usize> VerletList<D> {
         drop(rows);
         self.transpose(n, &reach);
         crate::reset_exact(&mut self.x_build, n);
-        self.x_build.extend_from_slice(pos);
+        self.x_build.par_extend(pos.par_iter().copied());
         self.builds += 1;
         self.generation = GENERATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         Ok(())

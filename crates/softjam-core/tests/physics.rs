@@ -342,3 +342,29 @@ fn image_shortcut_is_exact_2d() {
 fn image_shortcut_is_exact_3d() {
     image_shortcut_is_exact::<3>(3000, 0.7);
 }
+
+/// The cell order (a counting sort done piece by piece in parallel) is a permutation, sorted
+/// by cell and stable, and the same for any number of threads.
+#[test]
+fn cell_order_does_not_depend_on_the_thread_count() {
+    let (pos, radii, bx) = random_config::<2>(50_000, 0.9, 3);
+    let cutoff = VerletList::<2>::contact_cutoff(&radii, 0.3);
+    let order = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| softjam_core::neighbour::cell_order(&pos, &bx, cutoff))
+    };
+    let one = order(1);
+    let mut seen = vec![false; pos.len()];
+    for &i in &one {
+        assert!(!std::mem::replace(&mut seen[i as usize], true));
+    }
+    // Sorted by cell: rebuilding the order of the sorted positions changes nothing.
+    let sorted: Vec<Vector<2>> = one.iter().map(|&o| pos[o as usize]).collect();
+    let again = softjam_core::neighbour::cell_order(&sorted, &bx, cutoff);
+    assert!(again.iter().enumerate().all(|(k, &o)| o as usize == k));
+    assert_eq!(one, order(3));
+    assert_eq!(one, order(8));
+}
