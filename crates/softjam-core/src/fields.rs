@@ -99,13 +99,13 @@ pub fn force_pass<const D: usize, P: PairPotential>(
 ) -> ForceSums {
     let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
     let pair_force: &[Vector<D>] = &scratch.pair_force;
-    let particle_sums: Vec<(f64, f64, f64)> = forces
+    let particle_sums: Vec<(f64, f64, Moved)> = forces
         .par_chunks_mut(CHUNK)
         .enumerate()
         .map(|(c, out)| {
             gather_forces(list, pair_force, c * CHUNK, out);
             let (f2sum, f2max) = force_sums(out);
-            (f2sum, f2max, 0.0)
+            (f2sum, f2max, Moved::default())
         })
         .collect();
     combine(&pair_sums, &particle_sums)
@@ -121,7 +121,7 @@ pub struct Move<'a, const D: usize> {
 /// [`force_pass`], then in the same sweep over the particles the Euler step x ← x + Δt·F
 /// (wrapped, images counted), for a Δt known before the forces (a fixed step): pass 1 has read
 /// every position by then, so each particle moves as soon as its force is summed. Returns the
-/// sums of the forces at the old positions and the largest squared displacement since the
+/// sums of the forces at the old positions and the two largest squared displacements since the
 /// list's build. The arithmetic is that of a force pass followed by [`euler_move`], so the
 /// result is the same bit for bit.
 #[allow(clippy::too_many_arguments)]
@@ -134,11 +134,11 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     bx: &PeriodicBox<D>,
     forces: &mut [Vector<D>],
     scratch: &mut PairScratch<D>,
-) -> (ForceSums, f64) {
+) -> (ForceSums, Moved) {
     let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
     let pair_force: &[Vector<D>] = &scratch.pair_force;
     let dt = mv.dt;
-    let particle_sums: Vec<(f64, f64, f64)> = forces
+    let particle_sums: Vec<(f64, f64, Moved)> = forces
         .par_chunks_mut(CHUNK)
         .zip(pos.par_chunks_mut(CHUNK))
         .zip(mv.images.par_chunks_mut(CHUNK))
@@ -147,19 +147,53 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
         .map(|(c, (((out, xs), ims), xb))| {
             gather_forces(list, pair_force, c * CHUNK, out);
             let (f2sum, f2max) = force_sums(out);
-            let mut m: f64 = 0.0;
+            let mut m = Moved::default();
             for (((x, im), f), b) in xs.iter_mut().zip(ims.iter_mut()).zip(out.iter()).zip(xb) {
                 let mut step = [0.0; D];
                 for a in 0..D {
                     step[a] = dt * f[a];
                 }
-                m = crate::max(m, euler_move(bx, x, im, &step, b));
+                m.push(euler_move(bx, x, im, &step, b));
             }
             (f2sum, f2max, m)
         })
         .collect();
-    let moved = particle_sums.iter().map(|p| p.2).fold(0.0, f64::max);
+    let moved = particle_sums
+        .iter()
+        .fold(Moved::default(), |a, p| a.merge(p.2));
     (combine(&pair_sums, &particle_sums), moved)
+}
+
+/// The two largest squared displacements since the list's build, of two different particles.
+/// A pair outside the list was farther apart than its cutoff R_i + R_j + skin at the build and
+/// has come closer by at most |Δx_i| + |Δx_j|, so the list still holds every contact while the
+/// two largest displacements add up to at most the skin: the usual rule (rebuild when one
+/// exceeds half the skin) with the second largest in place of a second copy of the largest.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Moved {
+    pub first: f64,
+    pub second: f64,
+}
+
+impl Moved {
+    #[inline(always)]
+    pub fn push(&mut self, d2: f64) {
+        let lower = if d2 < self.first { d2 } else { self.first };
+        self.second = crate::max(self.second, lower);
+        self.first = crate::max(self.first, d2);
+    }
+
+    /// The two largest of both.
+    pub fn merge(mut self, other: Moved) -> Moved {
+        self.push(other.first);
+        self.push(other.second);
+        self
+    }
+
+    /// Whether the list may miss a contact now: the two largest displacements exceed the skin.
+    pub fn exceeds(&self, skin: f64) -> bool {
+        self.first.sqrt() + self.second.sqrt() > skin
+    }
 }
 
 /// x ← x + step wrapped into the box, with the crossings added to the image counts; returns
@@ -203,7 +237,7 @@ fn force_sums<const D: usize>(forces: &[Vector<D>]) -> (f64, f64) {
 }
 
 /// The system sums from the per-chunk pair and particle sums, added in chunk order.
-fn combine(pair_sums: &[(f64, u64)], particle_sums: &[(f64, f64, f64)]) -> ForceSums {
+fn combine(pair_sums: &[(f64, u64)], particle_sums: &[(f64, f64, Moved)]) -> ForceSums {
     let mut s = ForceSums::default();
     for &(e, c) in pair_sums {
         s.energy += e;
@@ -336,10 +370,10 @@ impl<const D: usize> Vectors<'_, D> {
 
 /// Per block of pass 1, which components of its pair vectors may need the minimum image
 /// until the list's next build. Component a of pair (i, j) does not when at the build both
-/// particles sat at least a skin inside the box in a and |x_i,a − x_j,a| < L/2 − 2·skin: until
-/// the next build each moves less than half a skin (the rebuild criterion), so neither wraps
-/// in a and the plain difference stays under L/2, where the minimum image is the identity. In
-/// cell order most blocks are away from the faces of the box, where only the x rows end.
+/// particles sat at least two skins inside the box in a and |x_i,a − x_j,a| < L/2 − 4·skin:
+/// until the next build each moves less than a skin ([`Moved`]), so neither wraps in a and the
+/// plain difference stays under L/2, where the minimum image is the identity. In cell order
+/// most blocks are away from the faces of the box, where only the x rows end.
 fn image_masks<const D: usize>(
     list: &VerletList<D>,
     bx: &PeriodicBox<D>,
@@ -363,7 +397,9 @@ fn image_masks<const D: usize>(
         return;
     }
     let xb = list.build_positions();
-    let margin = list.skin();
+    // A particle moves less than a skin between builds ([`Moved`]); twice that leaves room
+    // for rounding.
+    let margin = 2.0 * list.skin();
     let (l, reach) = (bx.side(), 0.5 * bx.side() - 2.0 * margin);
     let inside = |x: f64| x >= margin && x < l - margin;
     let image_at = &scratch.image_at;

@@ -240,7 +240,7 @@ impl<const D: usize> VerletList<D> {
         self.builds = builds;
     }
 
-    /// Positions at the last build (for the half-skin displacement criterion).
+    /// Positions at the last build (for the displacement criterion, `fields::Moved`).
     pub fn build_positions(&self) -> &[Vector<D>] {
         &self.x_build
     }

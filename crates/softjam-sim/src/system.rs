@@ -2,7 +2,7 @@
 
 use rayon::prelude::*;
 use softjam_core::fields::{
-    euler_move, force_pass, force_pass_and_move, ForceSums, Move, PairScratch, CHUNK,
+    euler_move, force_pass, force_pass_and_move, ForceSums, Move, Moved, PairScratch, CHUNK,
 };
 use softjam_core::neighbour::cell_order;
 use softjam_core::neighbour::RadiusQuery;
@@ -144,7 +144,7 @@ impl<const D: usize> System<D> {
     /// `advance(dt, None)` do, bit for bit, with one pass over the particles less. For a Δt
     /// that does not depend on these forces (a fixed step).
     pub fn forces_and_advance(&mut self, dt: f64) -> Result<ForceSums, NeighbourError> {
-        let (sums, max_d2) = force_pass_and_move(
+        let (sums, moved) = force_pass_and_move(
             &Harmonic,
             &mut self.pos,
             Move {
@@ -159,28 +159,27 @@ impl<const D: usize> System<D> {
             &mut self.scratch,
         );
         self.sums = sums;
-        let half = 0.5 * self.list.skin();
-        if max_d2 > half * half {
+        if moved.exceeds(self.list.skin()) {
             self.rebuild()?;
         }
         Ok(sums)
     }
 
-    /// x ← x + Δt·F (+ √(2TΔt)·ξ when `noise` is given), wrapped; rebuilds the list when some
-    /// particle moved more than half the skin since the last build.
+    /// x ← x + Δt·F (+ √(2TΔt)·ξ when `noise` is given), wrapped; rebuilds the list when the
+    /// two largest displacements since the last build add up to more than the skin ([`Moved`]).
     pub fn advance(&mut self, dt: f64, noise: Option<Noise>) -> Result<(), NeighbourError> {
         let bx = self.bx;
         let x_build = self.list.build_positions();
         let ids = &self.ids;
         let amp = noise.map_or(0.0, |n| (2.0 * n.temperature * dt).sqrt());
-        let max_d2 = self
+        let moved = self
             .pos
             .par_chunks_mut(CHUNK)
             .zip(self.img.par_chunks_mut(CHUNK))
             .zip(self.forces.par_chunks(CHUNK))
             .enumerate()
             .map(|(c, ((xs, ims), fs))| {
-                let mut m: f64 = 0.0;
+                let mut m = Moved::default();
                 for (k, ((x, im), f)) in xs.iter_mut().zip(ims.iter_mut()).zip(fs).enumerate() {
                     let i = c * CHUNK + k;
                     let mut step = [0.0; D];
@@ -190,13 +189,12 @@ impl<const D: usize> System<D> {
                     if let Some(n) = noise {
                         add_noise::<D>(&mut step, amp, n, ids[i]);
                     }
-                    m = m.max(euler_move(&bx, x, im, &step, &x_build[i]));
+                    m.push(euler_move(&bx, x, im, &step, &x_build[i]));
                 }
                 m
             })
-            .reduce(|| 0.0, f64::max);
-        let half = 0.5 * self.list.skin();
-        if max_d2 > half * half {
+            .reduce(Moved::default, Moved::merge);
+        if moved.exceeds(self.list.skin()) {
             self.rebuild()?;
         }
         Ok(())

@@ -334,3 +334,44 @@ fn fixed_step_runs_are_bit_identical_for_one_and_two_threads() {
     assert_eq!(one.0.frames.len(), 3);
     assert_same_run(one, go(2));
 }
+
+/// The list never misses a contact between rebuilds: along a run from a random start (fast
+/// motion, many rebuilds), the energy summed over the list is the brute-force energy over all
+/// pairs at every step, in d = 2 and 3, on both paths (fused and two-pass).
+fn list_keeps_every_contact<const D: usize>(n: usize, phi: f64) {
+    let radii = species_radii(n);
+    let l = box_length(D, &radii, phi);
+    let bx = PeriodicBox::<D>::new(l);
+    let pos = softjam_sim::init::uniform_positions::<D>(n, l, 6);
+    let mut s = System::<D>::new(bx, &pos, &radii, 0.3).expect("system");
+    for step in 0..200 {
+        let e = if step % 2 == 0 {
+            s.forces_and_advance(0.05).expect("fused").energy
+        } else {
+            let e = s.compute_forces().energy;
+            s.advance(0.05, None).expect("advance");
+            e
+        };
+        // The energy of the positions the forces were taken at: recompute it from the list
+        // of the current configuration and by brute force.
+        let now = s.compute_forces().energy;
+        let all = softjam_core::fields::energy_brute_force(
+            &softjam_core::Harmonic,
+            s.positions(),
+            s.radii(),
+            &bx,
+        );
+        assert!(
+            (now - all).abs() <= 1e-12 * all,
+            "step {step}: list {now} vs all pairs {all}"
+        );
+        assert!(e.is_finite());
+    }
+    assert!(s.rebuilds() > 5, "the test should cross list rebuilds");
+}
+
+#[test]
+fn the_list_keeps_every_contact_between_rebuilds() {
+    list_keeps_every_contact::<2>(600, 0.9);
+    list_keeps_every_contact::<3>(600, 0.7);
+}
