@@ -17,6 +17,8 @@ pub use pbc::PeriodicBox;
 pub use potential::{Harmonic, PairPotential};
 pub use record_types::{Checkpoint, Diagnostics, Observer, ObserverError, TracerSample};
 
+use rayon::iter::ParallelExtend;
+
 /// A position or velocity in d dimensions.
 pub type Vector<const D: usize> = [f64; D];
 
@@ -65,11 +67,14 @@ pub fn reset_exact<T>(v: &mut Vec<T>, len: usize) {
     }
 }
 
-/// `v` resized to `len` copies of `x` with the capacity rule of [`reset_exact`].
-pub fn fill_exact<T: Clone>(v: &mut Vec<T>, len: usize, x: T) {
+/// `v` resized to `len` copies of `x` with the capacity rule of [`reset_exact`]. When it already
+/// has that length its contents are left as they are: for buffers that are overwritten anyway.
+/// The copies are written in parallel: a fresh buffer of a million pairs is megabytes, and one
+/// thread writing it (and taking its page faults) was a visible part of a list rebuild.
+pub fn fill_exact<T: Clone + Send + Sync>(v: &mut Vec<T>, len: usize, x: T) {
     if v.len() == len && v.capacity() <= len + len / 4 + 64 {
         return;
     }
     reset_exact(v, len);
-    v.resize(len, x);
+    v.par_extend(rayon::iter::repeat_n(x, len));
 }
