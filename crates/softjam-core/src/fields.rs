@@ -283,9 +283,7 @@ fn pair_pass<const D: usize, P: PairPotential>(
         .map(|(c, out)| {
             // One flat loop over the chunk's pairs: no per-particle inner loop whose varying
             // length the branch predictor would miss.
-            let lo = list.half_offset(c * CHUNK);
-            let firsts = &list.pair_firsts()[lo..lo + out.len()];
-            let seconds = &list.pair_seconds()[lo..lo + out.len()];
+            let (lo, firsts, seconds) = chunk_pairs(list, c, out.len());
             let kept = kept.get(lo..lo + out.len());
             let image = &image[image_at[c] as usize..];
             let mut lanes = Lanes::default();
@@ -408,12 +406,10 @@ fn image_masks<const D: usize>(
         (0..chunks).map(|c| (image_at[c + 1] - image_at[c]) as usize),
     );
     pieces.into_par_iter().enumerate().for_each(|(c, masks)| {
-        let lo = list.half_offset(c * CHUNK);
-        let hi = list.half_offset(((c + 1) * CHUNK).min(n));
-        let firsts = &list.pair_firsts()[lo..hi];
-        let seconds = &list.pair_seconds()[lo..hi];
+        let len = list.half_offset(((c + 1) * CHUNK).min(n)) - list.half_offset(c * CHUNK);
+        let (_, firsts, seconds) = chunk_pairs(list, c, len);
         for (b, mask) in masks.iter_mut().enumerate() {
-            let range = b * BLOCK..((b + 1) * BLOCK).min(hi - lo);
+            let range = b * BLOCK..((b + 1) * BLOCK).min(len);
             *mask = 0;
             for (&i, &j) in firsts[range.clone()].iter().zip(&seconds[range]) {
                 let (a, b) = (&xb[i as usize], &xb[j as usize]);
@@ -426,6 +422,20 @@ fn image_masks<const D: usize>(
     });
 }
 
+/// Chunk c's `len` pairs: the first pair id and the two particles of each pair.
+fn chunk_pairs<const D: usize>(
+    list: &VerletList<D>,
+    c: usize,
+    len: usize,
+) -> (usize, &[u32], &[u32]) {
+    let lo = list.half_offset(c * CHUNK);
+    (
+        lo,
+        &list.pair_firsts()[lo..lo + len],
+        &list.pair_seconds()[lo..lo + len],
+    )
+}
+
 /// 1/D_ij for every pair of the half list, in pair-id order.
 fn fill_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D>, out: &mut Vec<f64>) {
     let n = radii.len();
@@ -434,9 +444,7 @@ fn fill_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D>, o
         .into_par_iter()
         .enumerate()
         .for_each(|(c, piece)| {
-            let lo = list.half_offset(c * CHUNK);
-            let firsts = &list.pair_firsts()[lo..lo + piece.len()];
-            let seconds = &list.pair_seconds()[lo..lo + piece.len()];
+            let (_, firsts, seconds) = chunk_pairs(list, c, piece.len());
             for ((x, &i), &j) in piece.iter_mut().zip(firsts).zip(seconds) {
                 *x = 1.0 / (radii[i as usize] + radii[j as usize]);
             }
