@@ -56,7 +56,13 @@ struct ViewCmd {
 }
 
 fn main() -> ExitCode {
-    match run() {
+    // Inside the pool, as softjam-sim does: a parallel loop started from outside it waits on
+    // a condition variable, which costs more than some of the per-frame loops here.
+    let r = rayon::ThreadPoolBuilder::new()
+        .build()
+        .map_err(anyhow::Error::from)
+        .and_then(|pool| pool.install(run));
+    match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("softjam-analyze: error: {e:#}");
