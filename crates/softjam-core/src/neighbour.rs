@@ -9,6 +9,9 @@ use rayon::prelude::*;
 /// Particles per block of the gather rows.
 pub const GROUP: usize = 4;
 
+/// Groups per parallel work item where the gather rows are laid out.
+const GROUPS_PER_TASK: usize = 256;
+
 /// Particles per parallel work item when building.
 const CHUNK: usize = 2048;
 
@@ -628,6 +631,7 @@ impl<const D: usize> VerletList<D> {
         // Each group's longest rows, in parallel; then the block offsets.
         let widths: Vec<(u32, u32)> = (0..groups)
             .into_par_iter()
+            .with_min_len(GROUPS_PER_TASK)
             .map(|g| {
                 (g * GROUP..((g + 1) * GROUP).min(n)).fold((0, 0), |(a, b), i| {
                     (a.max(count[i]), b.max(hstart[i + 1] - hstart[i]))
@@ -685,15 +689,22 @@ impl<const D: usize> VerletList<D> {
         }
         crate::fill_exact(&mut self.gather_own, self.own_start[groups] as usize, pad);
         let own_start = &self.own_start;
+        // Runs of groups per task: a task per group spent more time in rayon than in the rows.
+        let tasks = groups.div_ceil(GROUPS_PER_TASK);
+        let first = |t: usize| (t * GROUPS_PER_TASK).min(groups);
         let blocks = crate::split_lengths(
             &mut self.gather_own,
-            (0..groups).map(|g| (own_start[g + 1] - own_start[g]) as usize),
+            (0..tasks).map(|t| (own_start[first(t + 1)] - own_start[first(t)]) as usize),
         );
-        blocks.into_par_iter().enumerate().for_each(|(g, block)| {
+        blocks.into_par_iter().enumerate().for_each(|(t, block)| {
             block.fill(pad);
-            for i in g * GROUP..((g + 1) * GROUP).min(n) {
-                for (e, p) in (hstart[i]..hstart[i + 1]).enumerate() {
-                    block[e * GROUP + i % GROUP] = p;
+            let base = own_start[first(t)];
+            for g in first(t)..first(t + 1) {
+                let at = &mut block[(own_start[g] - base) as usize..];
+                for i in g * GROUP..((g + 1) * GROUP).min(n) {
+                    for (e, p) in (hstart[i]..hstart[i + 1]).enumerate() {
+                        at[e * GROUP + i % GROUP] = p;
+                    }
                 }
             }
         });
