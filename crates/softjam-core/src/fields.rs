@@ -28,12 +28,12 @@ fn split_by_chunk<'a, const D: usize, T>(
     n: usize,
     buf: &'a mut [T],
 ) -> Vec<&'a mut [T]> {
-    let chunks = n.div_ceil(CHUNK);
-    crate::split_lengths(
-        buf,
-        (0..chunks)
-            .map(|c| list.half_offset(((c + 1) * CHUNK).min(n)) - list.half_offset(c * CHUNK)),
-    )
+    crate::split_lengths(buf, (0..n.div_ceil(CHUNK)).map(|c| chunk_len(list, n, c)))
+}
+
+/// The number of half-list pairs held by chunk c of the n particles.
+fn chunk_len<const D: usize>(list: &VerletList<D>, n: usize, c: usize) -> usize {
+    list.half_offset(((c + 1) * CHUNK).min(n)) - list.half_offset(c * CHUNK)
 }
 
 /// Scratch of the force pass, kept between steps so the step loop does not allocate (and
@@ -284,7 +284,7 @@ fn pair_pass<const D: usize, P: PairPotential>(
             // One flat loop over the chunk's pairs: no per-particle inner loop whose varying
             // length the branch predictor would miss.
             let (lo, firsts, seconds) = chunk_pairs(list, c, out.len());
-            let kept = kept.get(lo..lo + out.len());
+            let kept = PairScratch::<D>::KEEPS_INVERSE_DIAMETERS.then(|| &kept[lo..lo + out.len()]);
             let image = &image[image_at[c] as usize..];
             let mut lanes = Lanes::default();
             let mut r2 = [0.0f64; BLOCK];
@@ -299,8 +299,7 @@ fn pair_pass<const D: usize, P: PairPotential>(
                     r2: &mut r2,
                     diam: &mut diam,
                 };
-                let radii_too = kept.is_none();
-                match (image[b], radii_too) {
+                match (image[b], kept.is_none()) {
                     (0, false) => v.fill::<0, false>(bx, pos, radii, ends),
                     (1, false) => v.fill::<1, false>(bx, pos, radii, ends),
                     (_, false) => v.fill::<ALL, false>(bx, pos, radii, ends),
@@ -379,14 +378,11 @@ fn image_masks<const D: usize>(
 ) {
     let n = list.len();
     let chunks = n.div_ceil(CHUNK);
-    let blocks = |c: usize| {
-        (list.half_offset(((c + 1) * CHUNK).min(n)) - list.half_offset(c * CHUNK)).div_ceil(BLOCK)
-    };
     crate::reset_exact(&mut scratch.image_at, chunks + 1);
     let mut at = 0u32;
     scratch.image_at.push(0);
     for c in 0..chunks {
-        at += blocks(c) as u32;
+        at += chunk_len(list, n, c).div_ceil(BLOCK) as u32;
         scratch.image_at.push(at);
     }
     crate::fill_exact(&mut scratch.image, at as usize, ALL);
@@ -406,7 +402,7 @@ fn image_masks<const D: usize>(
         (0..chunks).map(|c| (image_at[c + 1] - image_at[c]) as usize),
     );
     pieces.into_par_iter().enumerate().for_each(|(c, masks)| {
-        let len = list.half_offset(((c + 1) * CHUNK).min(n)) - list.half_offset(c * CHUNK);
+        let len = chunk_len(list, n, c);
         let (_, firsts, seconds) = chunk_pairs(list, c, len);
         for (b, mask) in masks.iter_mut().enumerate() {
             let range = b * BLOCK..((b + 1) * BLOCK).min(len);

@@ -144,14 +144,7 @@ impl<const D: usize> Grid<D> {
 
     /// Returns (start offsets per cell, particle indices grouped by cell in index order).
     fn counting_sort(&self, keys: &[u32]) -> (Vec<u32>, Vec<u32>) {
-        let start = self.cell_starts(keys);
-        let mut fill = start.clone();
-        let mut items = vec![0u32; keys.len()];
-        for (i, &k) in keys.iter().enumerate() {
-            items[fill[k as usize] as usize] = i as u32;
-            fill[k as usize] += 1;
-        }
-        (start, items)
+        (self.cell_starts(keys), stable_order(keys, self.cells()))
     }
 
     /// The (3^d − 1)/2 "forward" neighbour cells of c (offsets whose last non-zero component is

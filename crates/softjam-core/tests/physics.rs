@@ -25,6 +25,29 @@ fn random_config<const D: usize>(
     (pos, radii, bx)
 }
 
+/// `f` on a pool of `threads` workers.
+fn with_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .expect("pool")
+        .install(f)
+}
+
+/// [`random_config`] re-sorted in cell order, as the simulator keeps its particles.
+fn cell_ordered_config<const D: usize>(
+    n: usize,
+    phi: f64,
+    seed: u64,
+) -> (Vec<Vector<D>>, Vec<f64>, PeriodicBox<D>) {
+    let (pos, radii, bx) = random_config::<D>(n, phi, seed);
+    let cutoff = VerletList::<D>::contact_cutoff(&radii, 0.3);
+    let order = softjam_core::neighbour::cell_order(&pos, &bx, cutoff);
+    let pos = order.iter().map(|&o| pos[o as usize]).collect();
+    let radii = order.iter().map(|&o| radii[o as usize]).collect();
+    (pos, radii, bx)
+}
+
 fn list<const D: usize>(
     pos: &[Vector<D>],
     radii: &[f64],
@@ -250,17 +273,9 @@ fn radius_queries_are_brute_force() {
 /// on the thread count) are the same for any number of threads.
 #[test]
 fn gather_rows_do_not_depend_on_the_thread_count() {
-    let (pos, radii, bx) = random_config::<2>(40_000, 0.9, 11);
-    let cutoff = VerletList::<2>::contact_cutoff(&radii, 0.3);
-    let order = softjam_core::neighbour::cell_order(&pos, &bx, cutoff);
-    let pos: Vec<Vector<2>> = order.iter().map(|&o| pos[o as usize]).collect();
-    let radii: Vec<f64> = order.iter().map(|&o| radii[o as usize]).collect();
+    let (pos, radii, bx) = cell_ordered_config::<2>(40_000, 0.9, 11);
     let rows = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("pool");
-        let l = pool.install(|| list(&pos, &radii, &bx, 0.3));
+        let l = with_threads(threads, || list(&pos, &radii, &bx, 0.3));
         let groups = l.len().div_ceil(softjam_core::neighbour::GROUP);
         (0..groups)
             .map(|g| (l.incoming_block(g).0.to_vec(), l.own_block(g).0.to_vec()))
@@ -272,19 +287,15 @@ fn gather_rows_do_not_depend_on_the_thread_count() {
 }
 
 /// The force pass skips the minimum image in the components of a block of pairs that cannot
-/// cross a face of the box before the next build. After moves of up to half a skin (what the
-/// rebuild criterion allows), many across the faces of a small box, its forces and sums are
-/// those of the pass that takes the image everywhere, bit for bit.
+/// cross a face of the box before the next build. After moves of up to a skin (the most the
+/// rebuild criterion allows one particle), many across the faces of a small box, its forces and
+/// sums are those of the pass that takes the image everywhere, bit for bit.
 fn image_shortcut_is_exact<const D: usize>(n: usize, phi: f64) {
-    let (pos, radii, bx) = random_config::<D>(n, phi, 5);
-    let cutoff = VerletList::<D>::contact_cutoff(&radii, 0.3);
-    let order = softjam_core::neighbour::cell_order(&pos, &bx, cutoff);
-    let pos: Vec<Vector<D>> = order.iter().map(|&o| pos[o as usize]).collect();
-    let radii: Vec<f64> = order.iter().map(|&o| radii[o as usize]).collect();
+    let (pos, radii, bx) = cell_ordered_config::<D>(n, phi, 5);
     let l = list(&pos, &radii, &bx, 0.3);
     let mut crossed = 0;
     for round in 0..4u64 {
-        // Random directions, lengths just under half the skin.
+        // Random directions, lengths just under the skin.
         let moved: Vec<Vector<D>> = pos
             .iter()
             .enumerate()
@@ -296,7 +307,7 @@ fn image_shortcut_is_exact<const D: usize>(n: usize, phi: f64) {
                 let norm = softjam_core::dot(&step, &step).sqrt().max(1e-12);
                 let mut y = *x;
                 for k in 0..D {
-                    let (w, c) = bx.wrap1(x[k] + 0.1499 * step[k] / norm);
+                    let (w, c) = bx.wrap1(x[k] + 0.2999 * step[k] / norm);
                     y[k] = w;
                     crossed += usize::from(c != 0);
                 }
@@ -350,11 +361,9 @@ fn cell_order_does_not_depend_on_the_thread_count() {
     let (pos, radii, bx) = random_config::<2>(50_000, 0.9, 3);
     let cutoff = VerletList::<2>::contact_cutoff(&radii, 0.3);
     let order = |threads: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(threads)
-            .build()
-            .expect("pool");
-        pool.install(|| softjam_core::neighbour::cell_order(&pos, &bx, cutoff))
+        with_threads(threads, || {
+            softjam_core::neighbour::cell_order(&pos, &bx, cutoff)
+        })
     };
     let one = order(1);
     let mut seen = vec![false; pos.len()];

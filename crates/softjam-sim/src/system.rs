@@ -118,9 +118,6 @@ impl<const D: usize> System<D> {
         permute(&mut self.radii, &order);
         permute(&mut self.ids, &order);
         permute(&mut self.forces, &order);
-        // The pair forces are not needed across a build; freeing them first lets the build's
-        // transient buffers take their place instead of adding to the peak.
-        //XX self.scratch = PairScratch::default();
         self.list.build(&self.pos, &self.radii, &self.bx)?;
         Ok(())
     }
@@ -159,9 +156,7 @@ impl<const D: usize> System<D> {
             &mut self.scratch,
         );
         self.sums = sums;
-        if moved.exceeds(self.list.skin()) {
-            self.rebuild()?;
-        }
+        self.rebuild_if(moved)?;
         Ok(sums)
     }
 
@@ -194,6 +189,12 @@ impl<const D: usize> System<D> {
                 m
             })
             .reduce(Moved::default, Moved::merge);
+        self.rebuild_if(moved)
+    }
+
+    /// Rebuilds when the displacements since the last build may have let a contact escape the
+    /// list ([`Moved::exceeds`]).
+    fn rebuild_if(&mut self, moved: Moved) -> Result<(), NeighbourError> {
         if moved.exceeds(self.list.skin()) {
             self.rebuild()?;
         }
