@@ -1,12 +1,13 @@
 //! The one pair-sum kernel and the per-particle fields built on it: F_i, V_i and dV_i/dt.
 
-use crate::neighbour::GROUP;
 use crate::potential::Lanes;
+use crate::tiles::{Tiles, PHASES};
 use crate::{PairPotential, PeriodicBox, Vector, VerletList};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 
-/// Particles per parallel work item. Partial sums are formed per chunk and added in chunk
-/// order, so reductions do not depend on the number of threads.
+/// Particles per parallel work item of the per-particle sweep. Partial sums are formed per
+/// chunk and added in chunk order, so reductions do not depend on the number of threads.
 pub const CHUNK: usize = 1024;
 
 /// Whole-system sums from one force pass.
@@ -22,31 +23,20 @@ pub struct ForceSums {
     pub contacts: u64,
 }
 
-/// The per-pair buffer cut at the half-row boundaries of each chunk of particles.
-fn split_by_chunk<'a, const D: usize, T>(
-    list: &VerletList<D>,
-    n: usize,
-    buf: &'a mut [T],
-) -> Vec<&'a mut [T]> {
-    crate::split_lengths(buf, (0..n.div_ceil(CHUNK)).map(|c| chunk_len(list, n, c)))
-}
-
-/// The number of half-list pairs held by chunk c of the n particles.
-fn chunk_len<const D: usize>(list: &VerletList<D>, n: usize, c: usize) -> usize {
-    list.half_offset(((c + 1) * CHUNK).min(n)) - list.half_offset(c * CHUNK)
-}
-
-/// Scratch of the force pass, kept between steps so the step loop does not allocate (and
-/// dropped at a list build, which invalidates it): the pair force of every half-list pair, in
-/// d = 2 its 1/D_ij, and per block of pairs which components may need the minimum image.
-#[derive(Clone, Debug, Default)]
+/// Scratch of the force pass, kept between steps so the step loop does not allocate: the
+/// forces being summed, in d = 2 the 1/D_ij of every pair, and per block of pairs which
+/// components may need the minimum image (those two derived from one list build).
+#[derive(Debug, Default)]
 pub struct PairScratch<const D: usize> {
-    pair_force: Vec<Vector<D>>,
+    /// F_i as f64 bits while the pairs are added in: the tiles of a phase write disjoint
+    /// particles ([`Tiles`]), but not disjoint slices, so the writes go through relaxed atomics
+    /// (plain loads and stores on x86-64; no read-modify-write instruction). Zero between passes.
+    acc: Vec<[AtomicU64; D]>,
     inv_d: Vec<f64>,
-    /// Per block of pass 1, chunk after chunk: bit a set when a pair of the block may need
-    /// the minimum image in component a (see [`image_masks`]).
+    /// Per block of pairs, tile after tile: bit a set when a pair of the block may need the
+    /// minimum image in component a (see [`image_masks`]).
     image: Vec<u8>,
-    /// The first block of each chunk in `image`.
+    /// The first block of each tile in `image`.
     image_at: Vec<u32>,
     /// The list generation `inv_d` and `image` were derived from.
     derived_from: Option<u64>,
@@ -54,9 +44,30 @@ pub struct PairScratch<const D: usize> {
     full_image: bool,
 }
 
+impl<const D: usize> Clone for PairScratch<D> {
+    /// The derived caches; the sums in progress are zero between passes anyway.
+    fn clone(&self) -> Self {
+        Self {
+            acc: zeros(self.acc.len()),
+            inv_d: self.inv_d.clone(),
+            image: self.image.clone(),
+            image_at: self.image_at.clone(),
+            derived_from: self.derived_from,
+            full_image: self.full_image,
+        }
+    }
+}
+
+fn zeros<const D: usize>(n: usize) -> Vec<[AtomicU64; D]> {
+    (0..n)
+        .into_par_iter()
+        .map(|_| std::array::from_fn(|_| AtomicU64::new(0)))
+        .collect()
+}
+
 impl<const D: usize> PairScratch<D> {
     pub fn bytes(&self) -> usize {
-        self.pair_force.capacity() * 8 * D
+        self.acc.capacity() * 8 * D
             + self.inv_d.capacity() * 8
             + self.image.capacity()
             + self.image_at.capacity() * 4
@@ -64,8 +75,8 @@ impl<const D: usize> PairScratch<D> {
 
     /// Whether 1/D_ij is kept per pair: one load, where D_ij = R_i + R_j is two loads and an
     /// add, which the load ports feel (the d = 2 force pass is 10 % faster with it). It costs 8
-    /// bytes a pair: 19 bytes a particle in d = 2, and 36 in d = 3, where it would take the
-    /// peak above 300 bytes a particle (there D_ij is read from the radii, 8 % slower).
+    /// bytes a pair: 19 bytes a particle in d = 2, and 36 in d = 3 (there D_ij is read from
+    /// the radii, 8 % slower).
     pub const KEEPS_INVERSE_DIAMETERS: bool = D == 2;
 
     /// A scratch whose force pass takes the minimum image of every pair in every component:
@@ -76,18 +87,26 @@ impl<const D: usize> PairScratch<D> {
             ..Self::default()
         }
     }
+
+    /// Forgets what was derived from a list build (kept: the buffer of the sums, which a
+    /// rebuild does not change in size).
+    pub fn invalidate(&mut self) {
+        self.inv_d = Vec::new();
+        self.image = Vec::new();
+        self.image_at = Vec::new();
+        self.derived_from = None;
+    }
 }
 
-/// Pairs per block of pass 1: the block's distances and terms stay in L1. A multiple of the
-/// potential's lane count, so the lane of a pair is its index within the chunk modulo the lanes.
+/// Pairs per block: the block's distances and terms stay in L1. A multiple of the potential's
+/// lane count.
 const BLOCK: usize = 256;
 
 /// Computes F_i = Σ_j F_ij for every particle over the Verlet list, with the system sums.
-/// Pass 1 works once per unordered pair (i < j), a block of pairs at a time: the minimum-image
-/// vectors and r², then the pair terms −U′/r (a batch the compiler vectorises), then the pair
-/// force on i, stored once. Pass 2 gathers per particle over fixed-length rows: − the pairs
-/// where it is the second particle, then + the pairs of its own half row. Both passes have a
-/// fixed order.
+/// The pairs are worked through once each (i < j), tile by tile ([`Tiles`]), a block of pairs
+/// at a time: the minimum-image vectors and r², then the pair terms −U′/r (a batch the
+/// compiler vectorises), then F_ij added to F_i and subtracted from F_j. Each tile has a fixed
+/// order and the phases run one after the other, so every sum has a fixed order.
 pub fn force_pass<const D: usize, P: PairPotential>(
     pot: &P,
     pos: &[Vector<D>],
@@ -98,17 +117,28 @@ pub fn force_pass<const D: usize, P: PairPotential>(
     scratch: &mut PairScratch<D>,
 ) -> ForceSums {
     let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
-    let pair_force: &[Vector<D>] = &scratch.pair_force;
+    let acc = &scratch.acc;
     let particle_sums: Vec<(f64, f64, Moved)> = forces
         .par_chunks_mut(CHUNK)
-        .enumerate()
-        .map(|(c, out)| {
-            gather_forces(list, pair_force, c * CHUNK, out);
+        .zip(acc.par_chunks(CHUNK))
+        .map(|(out, acc)| {
+            take_forces(acc, out);
             let (f2sum, f2max) = force_sums(out);
             (f2sum, f2max, Moved::default())
         })
         .collect();
     combine(&pair_sums, &particle_sums)
+}
+
+/// The summed forces out of `acc` into `out`, leaving `acc` zero for the next pass.
+#[inline(always)]
+fn take_forces<const D: usize>(acc: &[[AtomicU64; D]], out: &mut [Vector<D>]) {
+    for (o, a) in out.iter_mut().zip(acc) {
+        for c in 0..D {
+            o[c] = f64::from_bits(a[c].load(Relaxed));
+            a[c].store(0, Relaxed);
+        }
+    }
 }
 
 /// What [`force_pass_and_move`] needs to move the particles.
@@ -119,8 +149,8 @@ pub struct Move<'a, const D: usize> {
 }
 
 /// [`force_pass`], then in the same sweep over the particles the Euler step x ← x + Δt·F
-/// (wrapped, images counted), for a Δt known before the forces (a fixed step): pass 1 has read
-/// every position by then, so each particle moves as soon as its force is summed. Returns the
+/// (wrapped, images counted), for a Δt known before the forces (a fixed step): the pairs have
+/// all been read by then, so each particle moves as soon as its force is taken. Returns the
 /// sums of the forces at the old positions and the two largest squared displacements since the
 /// list's build. The arithmetic is that of a force pass followed by [`euler_move`], so the
 /// result is the same bit for bit.
@@ -136,16 +166,16 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     scratch: &mut PairScratch<D>,
 ) -> (ForceSums, Moved) {
     let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
-    let pair_force: &[Vector<D>] = &scratch.pair_force;
+    let acc = &scratch.acc;
     let dt = mv.dt;
     let particle_sums: Vec<(f64, f64, Moved)> = forces
         .par_chunks_mut(CHUNK)
+        .zip(acc.par_chunks(CHUNK))
         .zip(pos.par_chunks_mut(CHUNK))
         .zip(mv.images.par_chunks_mut(CHUNK))
         .zip(mv.build_positions.par_chunks(CHUNK))
-        .enumerate()
-        .map(|(c, (((out, xs), ims), xb))| {
-            gather_forces(list, pair_force, c * CHUNK, out);
+        .map(|((((out, acc), xs), ims), xb)| {
+            take_forces(acc, out);
             let (f2sum, f2max) = force_sums(out);
             let mut m = Moved::default();
             for (((x, im), f), b) in xs.iter_mut().zip(ims.iter_mut()).zip(out.iter()).zip(xb) {
@@ -250,8 +280,8 @@ fn combine(pair_sums: &[(f64, u64)], particle_sums: &[(f64, f64, Moved)]) -> For
     s
 }
 
-/// Pass 1 of the force pass: the pair force of every half-list pair into `scratch`, and per
-/// chunk (Σ V_ij, contacts).
+/// The pairs of the force pass, added into `scratch.acc`; per tile in phase order
+/// (Σ V_ij, contacts).
 fn pair_pass<const D: usize, P: PairPotential>(
     pot: &P,
     pos: &[Vector<D>],
@@ -263,10 +293,9 @@ fn pair_pass<const D: usize, P: PairPotential>(
     let n = pos.len();
     // Of the same length as `pos`, so the bounds check of pos[i] covers radii[i] too.
     let radii = &radii[..n];
-    let m = list.half_pairs();
-    // One entry past the pairs: the zero term that the padding of the gather rows points at.
-    crate::fill_exact(&mut scratch.pair_force, m + 1, [0.0; D]);
-    scratch.pair_force[m] = [0.0; D];
+    if scratch.acc.len() != n {
+        scratch.acc = zeros(n);
+    }
     if scratch.derived_from != Some(list.generation()) {
         if PairScratch::<D>::KEEPS_INVERSE_DIAMETERS {
             fill_inverse_diameters(radii, list, &mut scratch.inv_d);
@@ -274,53 +303,86 @@ fn pair_pass<const D: usize, P: PairPotential>(
         image_masks(list, bx, scratch);
         scratch.derived_from = Some(list.generation());
     }
-    let kept = &scratch.inv_d;
-    let (image, image_at) = (&scratch.image, &scratch.image_at);
-    let pieces = split_by_chunk(list, n, &mut scratch.pair_force[..m]);
-    let pair_sums: Vec<(f64, u64)> = pieces
-        .into_par_iter()
-        .enumerate()
-        .map(|(c, out)| {
-            // One flat loop over the chunk's pairs: no per-particle inner loop whose varying
-            // length the branch predictor would miss.
-            let (lo, firsts, seconds) = chunk_pairs(list, c, out.len());
-            let kept = PairScratch::<D>::KEEPS_INVERSE_DIAMETERS.then(|| &kept[lo..lo + out.len()]);
-            let image = &image[image_at[c] as usize..];
-            let mut lanes = Lanes::default();
-            let mut r2 = [0.0f64; BLOCK];
-            let mut d = [[0.0f64; D]; BLOCK];
-            let mut diam = [0.0f64; BLOCK];
-            for (b, fo) in out.chunks_mut(BLOCK).enumerate() {
-                let k0 = b * BLOCK;
-                let len = fo.len();
-                let ends = (&firsts[k0..k0 + len], &seconds[k0..k0 + len]);
-                let mut v = Vectors {
-                    d: &mut d,
-                    r2: &mut r2,
-                    diam: &mut diam,
-                };
-                match (image[b], kept.is_none()) {
-                    (0, false) => v.fill::<0, false>(bx, pos, radii, ends),
-                    (1, false) => v.fill::<1, false>(bx, pos, radii, ends),
-                    (_, false) => v.fill::<ALL, false>(bx, pos, radii, ends),
-                    (0, true) => v.fill::<0, true>(bx, pos, radii, ends),
-                    (1, true) => v.fill::<1, true>(bx, pos, radii, ends),
-                    (_, true) => v.fill::<ALL, true>(bx, pos, radii, ends),
-                }
-                match kept {
-                    Some(inv_d) => pot.batch(&mut r2[..len], &inv_d[k0..k0 + len], &mut lanes),
-                    None => pot.batch_from_diameters(&mut r2[..len], &diam[..len], &mut lanes),
-                }
-                for k in 0..len {
-                    for a in 0..D {
-                        fo[k][a] = d[k][a] * r2[k];
+    let tiles = list.tiles();
+    let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
+    let kept = PairScratch::<D>::KEEPS_INVERSE_DIAMETERS.then_some(&scratch.inv_d[..]);
+    let (acc, image, image_at) = (&scratch.acc[..n], &scratch.image, &scratch.image_at);
+    let mut sums = Vec::with_capacity(tiles.count());
+    for p in 0..PHASES {
+        let phase: Vec<(f64, u64)> = tiles
+            .phase(p)
+            .into_par_iter()
+            .map(|t| {
+                let mut lanes = Lanes::default();
+                let mut r2 = [0.0f64; BLOCK];
+                let mut d = [[0.0f64; D]; BLOCK];
+                let mut diam = [0.0f64; BLOCK];
+                let mut masks = image[image_at[t] as usize..].iter();
+                for (p0, p1) in pair_ranges(list, tiles, t) {
+                    for k0 in (p0..p1).step_by(BLOCK) {
+                        let len = BLOCK.min(p1 - k0);
+                        let ends = (&firsts[k0..k0 + len], &seconds[k0..k0 + len]);
+                        let mut v = Vectors {
+                            d: &mut d,
+                            r2: &mut r2,
+                            diam: &mut diam,
+                        };
+                        let mask = masks.next().copied().unwrap_or(ALL);
+                        match (mask, kept.is_none()) {
+                            (0, false) => v.fill::<0, false>(bx, pos, radii, ends),
+                            (1, false) => v.fill::<1, false>(bx, pos, radii, ends),
+                            (_, false) => v.fill::<ALL, false>(bx, pos, radii, ends),
+                            (0, true) => v.fill::<0, true>(bx, pos, radii, ends),
+                            (1, true) => v.fill::<1, true>(bx, pos, radii, ends),
+                            (_, true) => v.fill::<ALL, true>(bx, pos, radii, ends),
+                        }
+                        match kept {
+                            Some(inv_d) => {
+                                pot.batch(&mut r2[..len], &inv_d[k0..k0 + len], &mut lanes)
+                            }
+                            None => {
+                                pot.batch_from_diameters(&mut r2[..len], &diam[..len], &mut lanes)
+                            }
+                        }
+                        scatter(acc, ends, &d[..len], &r2[..len]);
                     }
                 }
-            }
-            lanes.total()
-        })
-        .collect();
-    pair_sums
+                lanes.total()
+            })
+            .collect();
+        sums.extend(phase);
+    }
+    sums
+}
+
+/// F_i += t·d and F_j −= t·d for each pair (i, j) of a block, in order.
+#[inline(always)]
+fn scatter<const D: usize>(
+    acc: &[[AtomicU64; D]],
+    (firsts, seconds): (&[u32], &[u32]),
+    d: &[Vector<D>],
+    terms: &[f64],
+) {
+    for (((&i, &j), d), &t) in firsts.iter().zip(seconds).zip(d).zip(terms) {
+        let (fi, fj) = (&acc[i as usize], &acc[j as usize]);
+        for c in 0..D {
+            let q = d[c] * t;
+            fi[c].store((f64::from_bits(fi[c].load(Relaxed)) + q).to_bits(), Relaxed);
+            fj[c].store((f64::from_bits(fj[c].load(Relaxed)) - q).to_bits(), Relaxed);
+        }
+    }
+}
+
+/// Tile t's pairs: one pair-id range per holder range.
+fn pair_ranges<'a, const D: usize>(
+    list: &'a VerletList<D>,
+    tiles: &'a Tiles,
+    t: usize,
+) -> impl Iterator<Item = (usize, usize)> + 'a {
+    tiles
+        .ranges(t)
+        .iter()
+        .map(|&(lo, hi)| (list.half_offset(lo as usize), list.half_offset(hi as usize)))
 }
 
 /// Every component needs the minimum image.
@@ -365,7 +427,7 @@ impl<const D: usize> Vectors<'_, D> {
     }
 }
 
-/// Per block of pass 1, which components of its pair vectors may need the minimum image
+/// Per block of pairs, which components of its pair vectors may need the minimum image
 /// until the list's next build. Component a of pair (i, j) does not when at the build both
 /// particles sat at least two skins inside the box in a and |x_i,a − x_j,a| < L/2 − 4·skin:
 /// until the next build each moves less than a skin ([`Moved`]), so neither wraps in a and the
@@ -376,13 +438,17 @@ fn image_masks<const D: usize>(
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
 ) {
-    let n = list.len();
-    let chunks = n.div_ceil(CHUNK);
-    crate::reset_exact(&mut scratch.image_at, chunks + 1);
+    let tiles = list.tiles();
+    let blocks = |t: usize| -> usize {
+        pair_ranges(list, tiles, t)
+            .map(|(p0, p1)| (p1 - p0).div_ceil(BLOCK))
+            .sum()
+    };
+    crate::reset_exact(&mut scratch.image_at, tiles.count() + 1);
     let mut at = 0u32;
     scratch.image_at.push(0);
-    for c in 0..chunks {
-        at += chunk_len(list, n, c).div_ceil(BLOCK) as u32;
+    for t in 0..tiles.count() {
+        at += blocks(t) as u32;
         scratch.image_at.push(at);
     }
     crate::fill_exact(&mut scratch.image, at as usize, ALL);
@@ -399,122 +465,43 @@ fn image_masks<const D: usize>(
     let image_at = &scratch.image_at;
     let pieces = crate::split_lengths(
         &mut scratch.image,
-        (0..chunks).map(|c| (image_at[c + 1] - image_at[c]) as usize),
+        (0..tiles.count()).map(|t| (image_at[t + 1] - image_at[t]) as usize),
     );
-    pieces.into_par_iter().enumerate().for_each(|(c, masks)| {
-        let len = chunk_len(list, n, c);
-        let (_, firsts, seconds) = chunk_pairs(list, c, len);
-        for (b, mask) in masks.iter_mut().enumerate() {
-            let range = b * BLOCK..((b + 1) * BLOCK).min(len);
-            *mask = 0;
-            for (&i, &j) in firsts[range.clone()].iter().zip(&seconds[range]) {
-                let (a, b) = (&xb[i as usize], &xb[j as usize]);
-                for k in 0..D {
-                    let safe = inside(a[k]) && inside(b[k]) && (a[k] - b[k]).abs() < reach;
-                    *mask |= u8::from(!safe) << k;
+    let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
+    pieces.into_par_iter().enumerate().for_each(|(t, masks)| {
+        let mut masks = masks.iter_mut();
+        for (p0, p1) in pair_ranges(list, tiles, t) {
+            for k0 in (p0..p1).step_by(BLOCK) {
+                let range = k0..(k0 + BLOCK).min(p1);
+                let mut mask = 0;
+                for (&i, &j) in firsts[range.clone()].iter().zip(&seconds[range]) {
+                    let (a, b) = (&xb[i as usize], &xb[j as usize]);
+                    for k in 0..D {
+                        let safe = inside(a[k]) && inside(b[k]) && (a[k] - b[k]).abs() < reach;
+                        mask |= u8::from(!safe) << k;
+                    }
+                }
+                if let Some(m) = masks.next() {
+                    *m = mask;
                 }
             }
         }
     });
 }
 
-/// Chunk c's `len` pairs: the first pair id and the two particles of each pair.
-fn chunk_pairs<const D: usize>(
-    list: &VerletList<D>,
-    c: usize,
-    len: usize,
-) -> (usize, &[u32], &[u32]) {
-    let lo = list.half_offset(c * CHUNK);
-    (
-        lo,
-        &list.pair_firsts()[lo..lo + len],
-        &list.pair_seconds()[lo..lo + len],
-    )
-}
-
 /// 1/D_ij for every pair of the half list, in pair-id order.
 fn fill_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D>, out: &mut Vec<f64>) {
-    let n = radii.len();
     crate::fill_exact(out, list.half_pairs(), 0.0);
-    split_by_chunk(list, n, out)
-        .into_par_iter()
+    let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
+    out.par_chunks_mut(BLOCK * 16)
         .enumerate()
         .for_each(|(c, piece)| {
-            let (_, firsts, seconds) = chunk_pairs(list, c, piece.len());
-            for ((x, &i), &j) in piece.iter_mut().zip(firsts).zip(seconds) {
+            let at = c * BLOCK * 16;
+            let ends = firsts[at..].iter().zip(&seconds[at..]);
+            for (x, (&i, &j)) in piece.iter_mut().zip(ends) {
                 *x = 1.0 / (radii[i as usize] + radii[j as usize]);
             }
         });
-}
-
-/// F_i for the particles `first..first + out.len()` (`first` a multiple of [`GROUP`]): minus
-/// the pair forces of its incoming row, then plus those of its own row, in row order. The
-/// members of a group are summed side by side over rows of one length (padding adds zero), so
-/// their add chains overlap and the loop exits once per group.
-fn gather_forces<const D: usize>(
-    list: &VerletList<D>,
-    pair_force: &[Vector<D>],
-    first: usize,
-    out: &mut [Vector<D>],
-) {
-    for (g, fo) in out.chunks_mut(GROUP).enumerate() {
-        let g = first / GROUP + g;
-        let (inc, wi) = list.incoming_block(g);
-        let mut f = [[0.0; D]; GROUP];
-        debug_assert_eq!(inc.len(), wi * GROUP);
-        accumulate_rows::<D, true>(&mut f, inc, pair_force);
-        if VerletList::<D>::STORES_OWN_ROWS {
-            accumulate_rows::<D, false>(&mut f, list.own_block(g).0, pair_force);
-        } else {
-            let (base, len) = list.own_rows(g);
-            let pad = list.pad();
-            let wo = len.iter().copied().fold(0, u32::max);
-            for e in 0..wo {
-                // Past the end of a member's row: the zero pair term, as in the incoming rows.
-                let row: [u32; GROUP] =
-                    std::array::from_fn(|k| if e < len[k] { base[k] + e } else { pad });
-                add_row::<D, false>(&mut f, &row, pair_force);
-            }
-        }
-        for (k, o) in fo.iter_mut().enumerate() {
-            *o = f[k];
-        }
-    }
-}
-
-/// f[k] −= (or, without `SUBTRACT`, +=) the pair force of entry e·GROUP + k of a group's block,
-/// entry by entry. Fixed-size rows and constant indices, so the accumulators stay in registers.
-#[inline(always)]
-fn accumulate_rows<const D: usize, const SUBTRACT: bool>(
-    f: &mut [Vector<D>; GROUP],
-    block: &[u32],
-    pair_force: &[Vector<D>],
-) {
-    for row in block.chunks_exact(GROUP) {
-        let Ok(row) = <&[u32; GROUP]>::try_from(row) else {
-            continue;
-        };
-        add_row::<D, SUBTRACT>(f, row, pair_force);
-    }
-}
-
-/// f[k] ∓= the pair force of pair row[k], for each member k of a group.
-#[inline(always)]
-fn add_row<const D: usize, const SUBTRACT: bool>(
-    f: &mut [Vector<D>; GROUP],
-    row: &[u32; GROUP],
-    pair_force: &[Vector<D>],
-) {
-    for k in 0..GROUP {
-        let q = &pair_force[row[k] as usize];
-        for a in 0..D {
-            if SUBTRACT {
-                f[k][a] -= q[a];
-            } else {
-                f[k][a] += q[a];
-            }
-        }
-    }
 }
 
 /// V_i = ½ Σ_j V_ij for every particle.

@@ -9,6 +9,7 @@ pub mod pbc;
 pub mod potential;
 pub mod record_types;
 pub mod rng;
+pub mod tiles;
 
 pub use frame::Frame;
 pub use geometry::{box_length, species_radii, R_LARGE, R_SMALL};

@@ -1,16 +1,12 @@
 //! Cell list plus Verlet list with a skin. Each pair is stored once (its terms are computed once),
-//! with an index of the pairs each particle is second in, so forces can be summed per particle
-//! in parallel with a fixed order and no scatter, which keeps results bit-identical for any
-//! number of threads.
+//! under a particle whose cell is the other's or a forward one, and the holders are grouped
+//! into tiles ([`Tiles`]) that the force pass works through in parallel phases, each tile in a
+//! fixed order, which keeps results bit-identical for any number of threads.
 
+use crate::tiles::Tiles;
 use crate::{PeriodicBox, Vector};
 use rayon::prelude::*;
-
-/// Particles per block of the gather rows.
-pub const GROUP: usize = 4;
-
-/// Groups per parallel work item where the gather rows are laid out.
-const GROUPS_PER_TASK: usize = 256;
+use std::sync::OnceLock;
 
 /// Particles per parallel work item when building.
 const CHUNK: usize = 2048;
@@ -174,36 +170,33 @@ impl<const D: usize> Grid<D> {
     }
 }
 
-/// A Verlet list in compressed rows, each unordered pair once:
-/// - the half rows: each pair under one of its particles (the later one inside a cell, the one
-///   in the backward cell across cells): `half[hstart[i]..hstart[i+1]]`; a pair's position there
-///   is its pair id. Pair terms (the square root and the divisions) are computed once per pair
-///   in this order.
-/// - the gather rows: for each i, the ids of the pairs held by other particles in which i is
-///   the second particle (ascending), and its own pair ids, each padded to one length within a
-///   group of [`GROUP`] consecutive particles. These gather every pair term of i into a
-///   per-particle sum without write conflicts, in a fixed order.
+/// A Verlet list in compressed rows, each unordered pair once: each pair under one of its
+/// particles (the later one inside a cell, the one in the backward cell across cells), in the
+/// half rows `half[hstart[i]..hstart[i+1]]`; a pair's position there is its pair id. Pair terms
+/// (the square root and the divisions) are computed once per pair in this order.
 #[derive(Clone, Debug, Default)]
 pub struct VerletList<const D: usize> {
     skin: f64,
     hstart: Vec<u32>,
     half: Vec<u32>,
     half_first: Vec<u32>,
-    /// Per group of [`GROUP`] particles, a block of w × GROUP pair ids, entry e of member k at
-    /// e·GROUP + k: the incoming pairs ascending, then [`Self::pad`] (a pair id one past the
-    /// last, whose pair term is zero) up to the group's longest row w. The members are summed
-    /// side by side with one loop count, so the loop exits once per group, and the padding is
-    /// that of the group's longest row only. Block g spans `in_start[g]..in_start[g + 1]`.
-    gather_in: Vec<u32>,
-    in_start: Vec<u32>,
-    /// The same for each particle's own pairs, kept in d = 2 only (see [`Self::STORES_OWN_ROWS`]).
-    gather_own: Vec<u32>,
-    own_start: Vec<u32>,
+    /// The holders in tiles and phases for the force pass.
+    tiles: Tiles,
+    /// For [`Self::neighbours`] (the analyses): per particle the holders of the pairs it is
+    /// second in, made on first use; the simulator never needs it.
+    incoming: OnceLock<Incoming>,
     x_build: Vec<Vector<D>>,
     builds: u64,
     /// Different for every build of every list in the process, so that what was derived from
     /// one build (the force pass's caches) can tell it is stale.
     generation: u64,
+}
+
+/// Compressed rows of the holders of each particle's incoming pairs, in pair-id order.
+#[derive(Clone, Debug, Default)]
+struct Incoming {
+    start: Vec<u32>,
+    holders: Vec<u32>,
 }
 
 /// The source of [`VerletList`] generations.
@@ -259,56 +252,40 @@ impl<const D: usize> VerletList<D> {
         self.half.len()
     }
 
-    /// Every neighbour of i: first the holders of its incoming pairs (ascending), then its own
-    /// half row.
-    #[inline(always)]
+    /// Every neighbour of i: first the holders of its incoming pairs (in pair-id order), then
+    /// its own half row.
     pub fn neighbours(&self, i: usize) -> impl Iterator<Item = u32> + '_ {
-        let pad = self.pad();
-        let (block, _) = self.incoming_block(i / GROUP);
-        block
+        let inc = self.incoming();
+        inc.holders[inc.start[i] as usize..inc.start[i + 1] as usize]
             .iter()
-            .skip(i % GROUP)
-            .step_by(GROUP)
-            .take_while(move |&&p| p != pad)
-            .map(|&p| self.half_first[p as usize])
+            .copied()
             .chain(self.half_neighbours(i).iter().copied())
     }
 
-    /// Group g's block of incoming pair ids and its row length (see the field's comment).
-    #[inline(always)]
-    pub fn incoming_block(&self, g: usize) -> (&[u32], usize) {
-        let b = &self.gather_in[self.in_start[g] as usize..self.in_start[g + 1] as usize];
-        (b, b.len() / GROUP)
+    fn incoming(&self) -> &Incoming {
+        self.incoming.get_or_init(|| {
+            let n = self.len();
+            let mut start = vec![0u32; n + 1];
+            for &j in &self.half {
+                start[j as usize + 1] += 1;
+            }
+            for i in 0..n {
+                start[i + 1] += start[i];
+            }
+            let mut next = start.clone();
+            let mut holders = vec![0u32; self.half.len()];
+            for (&j, &i) in self.half.iter().zip(&self.half_first) {
+                let at = &mut next[j as usize];
+                holders[*at as usize] = i;
+                *at += 1;
+            }
+            Incoming { start, holders }
+        })
     }
 
-    /// Whether the own rows are stored as padded blocks of pair ids ([`Self::own_block`]). They
-    /// are `hstart[i]..hstart[i + 1]`, so the gather can also work the ids out
-    /// ([`Self::own_rows`]); storing them makes the d = 2 force pass 10 % faster, and in d = 3,
-    /// with twice the pairs per particle, would cost the 28 bytes a particle that keep the peak
-    /// under 300 (there it gains nothing measurable).
-    pub const STORES_OWN_ROWS: bool = D == 2;
-
-    /// Group g's block of own pair ids and its row length (with [`Self::STORES_OWN_ROWS`]).
-    #[inline(always)]
-    pub fn own_block(&self, g: usize) -> (&[u32], usize) {
-        let b = &self.gather_own[self.own_start[g] as usize..self.own_start[g + 1] as usize];
-        (b, b.len() / GROUP)
-    }
-
-    /// Group g's own rows: per member its first pair id and its row length (0 past the last
-    /// particle).
-    #[inline(always)]
-    pub fn own_rows(&self, g: usize) -> ([u32; GROUP], [u32; GROUP]) {
-        let n = self.len();
-        let at = |k: usize| self.hstart[(g * GROUP + k).min(n)];
-        let base: [u32; GROUP] = std::array::from_fn(at);
-        let len: [u32; GROUP] = std::array::from_fn(|k| at(k + 1) - base[k]);
-        (base, len)
-    }
-
-    /// The padding pair id: one past the last pair (its pair term is zero).
-    pub fn pad(&self) -> u32 {
-        self.half.len() as u32
+    /// The holders grouped for the force pass (see [`Tiles`]).
+    pub fn tiles(&self) -> &Tiles {
+        &self.tiles
     }
 
     /// The first particle of every half-list pair, in pair-id order (the second is `half`).
@@ -337,13 +314,12 @@ impl<const D: usize> VerletList<D> {
 
     /// Heap bytes held by the list.
     pub fn bytes(&self) -> usize {
-        4 * (self.hstart.capacity()
-            + self.half.capacity()
-            + self.half_first.capacity()
-            + self.gather_in.capacity()
-            + self.in_start.capacity()
-            + self.gather_own.capacity()
-            + self.own_start.capacity())
+        let inc = self
+            .incoming
+            .get()
+            .map_or(0, |c| c.start.capacity() + c.holders.capacity());
+        4 * (self.hstart.capacity() + self.half.capacity() + self.half_first.capacity() + inc)
+            + self.tiles.bytes()
             + self.x_build.capacity() * 8 * D
     }
 
@@ -409,8 +385,8 @@ impl<const D: usize> VerletList<D> {
         };
         let chunks = n.div_ceil(CHUNK);
         // Half rows (j > i), built per chunk of particles in parallel, concatenated in order.
-        let rows: Vec<(Vec<u32>, Vec<u32>)> = if grid.nc < 3 {
-            (0..chunks)
+        let (rows, tiles): (Vec<(Vec<u32>, Vec<u32>)>, Tiles) = if grid.nc < 3 {
+            let rows = (0..chunks)
                 .into_par_iter()
                 .map(|c| {
                     let mut counts = Vec::with_capacity(CHUNK);
@@ -422,7 +398,8 @@ impl<const D: usize> VerletList<D> {
                     }
                     (counts, list)
                 })
-                .collect()
+                .collect();
+            (rows, Tiles::single(n))
         } else {
             let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
             // In cell order already (the simulator re-sorts at every build): the items of a
@@ -442,8 +419,14 @@ impl<const D: usize> VerletList<D> {
                     slot[i as usize] = k as u32;
                 }
             }
+            // Tiles need the holders in cell order; otherwise one tile, worked through serially.
+            let tiles = if sorted {
+                Tiles::for_cells::<D>(grid.nc, &cell_start)
+            } else {
+                Tiles::single(n)
+            };
             let (items, slot, cell_start, keys) = (&items, &slot, &cell_start, &keys);
-            (0..chunks)
+            let rows = (0..chunks)
                 .into_par_iter()
                 .map(|c| {
                     let mut counts = Vec::with_capacity(CHUNK);
@@ -528,7 +511,8 @@ impl<const D: usize> VerletList<D> {
                     list.truncate(w);
                     (counts, list)
                 })
-                .collect()
+                .collect();
+            (rows, tiles)
         };
         crate::reset_exact(&mut self.hstart, n + 1);
         self.hstart.push(0);
@@ -547,13 +531,12 @@ impl<const D: usize> VerletList<D> {
         let first_parts =
             crate::split_lengths(&mut self.half_first, rows.iter().map(|r| r.1.len()));
         let hstart = &self.hstart;
-        // Also the range of second particles each chunk's pairs reach, for the transpose.
-        let reach: Vec<(u32, u32)> = half_parts
+        half_parts
             .into_par_iter()
             .zip(first_parts)
             .zip(&rows)
             .enumerate()
-            .map(|(c, ((hp, fp), (counts, list)))| {
+            .for_each(|(c, ((hp, fp), (counts, list)))| {
                 hp.copy_from_slice(list);
                 let mut k = 0;
                 for (i, &len) in (c * CHUNK..).zip(counts) {
@@ -564,12 +547,10 @@ impl<const D: usize> VerletList<D> {
                     hstart[c * CHUNK + counts.len()] - hstart[c * CHUNK],
                     k as u32
                 );
-                list.iter()
-                    .fold((u32::MAX, 0), |(lo, hi), &j| (lo.min(j), hi.max(j)))
-            })
-            .collect();
+            });
         drop(rows);
-        self.transpose(n, &reach);
+        self.tiles = tiles;
+        self.incoming = OnceLock::new();
         crate::reset_exact(&mut self.x_build, n);
         self.x_build.par_extend(pos.par_iter().copied());
         self.builds += 1;
@@ -577,131 +558,6 @@ impl<const D: usize> VerletList<D> {
         Ok(())
     }
 
-    /// The gather rows from the half rows: for each j, the pairs whose second particle it is,
-    /// in pair-id order, and its own pairs, each padded to its group's longest row. `reach`
-    /// holds, per chunk of holders, the smallest and largest second particle of its pairs.
-    fn transpose(&mut self, n: usize, reach: &[(u32, u32)]) {
-        let m = self.half.len();
-        assert!(m < u32::MAX as usize, "fewer than 2^32 - 1 pairs");
-        let pad = m as u32;
-        let groups = n.div_ceil(GROUP);
-        // The particles split into ranges of whole groups, worked on in parallel. A range
-        // reads the pairs of only those chunks of holders that reach into it (in cell order
-        // nearly all pairs point a little forward; the periodic wrap adds one row of cells),
-        // in pair-id order, so its rows come out ascending and the same for any split.
-        let span = (groups
-            .div_ceil(2 * rayon::current_num_threads().max(1))
-            .max(1024))
-            * GROUP;
-        let ranges: Vec<std::ops::Range<usize>> = (0..n.div_ceil(span))
-            .map(|t| t * span..((t + 1) * span).min(n))
-            .collect();
-        let (half, hstart) = (&self.half, &self.hstart);
-        let pairs_of =
-            |c: usize| hstart[c * CHUNK] as usize..hstart[((c + 1) * CHUNK).min(n)] as usize;
-        let sources = |r: &std::ops::Range<usize>| -> Vec<usize> {
-            reach
-                .iter()
-                .enumerate()
-                .filter(|(_, &(lo, hi))| {
-                    lo <= hi && (lo as usize) < r.end && (hi as usize) >= r.start
-                })
-                .map(|(c, _)| c)
-                .collect()
-        };
-        let mut count = vec![0u32; n];
-        let pieces = crate::split_lengths(&mut count, ranges.iter().map(|r| r.len()));
-        pieces.into_par_iter().zip(&ranges).for_each(|(cnt, r)| {
-            for c in sources(r) {
-                for &j in &half[pairs_of(c)] {
-                    if let Some(x) = cnt.get_mut((j as usize).wrapping_sub(r.start)) {
-                        *x += 1;
-                    }
-                }
-            }
-        });
-        let hstart = &self.hstart;
-        // Each group's longest rows, in parallel; then the block offsets.
-        let widths: Vec<(u32, u32)> = (0..groups)
-            .into_par_iter()
-            .with_min_len(GROUPS_PER_TASK)
-            .map(|g| {
-                (g * GROUP..((g + 1) * GROUP).min(n)).fold((0, 0), |(a, b), i| {
-                    (a.max(count[i]), b.max(hstart[i + 1] - hstart[i]))
-                })
-            })
-            .collect();
-        crate::reset_exact(&mut self.in_start, groups + 1);
-        crate::reset_exact(&mut self.own_start, groups + 1);
-        let (mut a, mut b) = (0u32, 0u32);
-        self.in_start.push(0);
-        self.own_start.push(0);
-        for &(wi, wo) in &widths {
-            a += wi * GROUP as u32;
-            b += wo * GROUP as u32;
-            self.in_start.push(a);
-            self.own_start.push(b);
-        }
-        drop(widths);
-        // Incoming rows filled in pair-id order, so each comes out ascending.
-        crate::fill_exact(&mut self.gather_in, self.in_start[groups] as usize, pad);
-        let in_start = &self.in_start;
-        let blocks = crate::split_lengths(
-            &mut self.gather_in,
-            ranges
-                .iter()
-                .map(|r| (in_start[r.end.div_ceil(GROUP)] - in_start[r.start / GROUP]) as usize),
-        );
-        let pieces = crate::split_lengths(&mut count, ranges.iter().map(|r| r.len()));
-        blocks
-            .into_par_iter()
-            .zip(pieces)
-            .zip(&ranges)
-            .for_each(|((block, cnt), r)| {
-                block.fill(pad);
-                cnt.fill(0);
-                let base = in_start[r.start / GROUP] as usize;
-                for c in sources(r) {
-                    let ps = pairs_of(c);
-                    for (p, &j) in ps.clone().zip(&half[ps]) {
-                        let j = j as usize;
-                        if let Some(x) = cnt.get_mut(j.wrapping_sub(r.start)) {
-                            let at = in_start[j / GROUP] as usize - base
-                                + *x as usize * GROUP
-                                + j % GROUP;
-                            block[at] = p as u32;
-                            *x += 1;
-                        }
-                    }
-                }
-            });
-        if !Self::STORES_OWN_ROWS {
-            self.gather_own = Vec::new();
-            self.own_start = Vec::new();
-            return;
-        }
-        crate::fill_exact(&mut self.gather_own, self.own_start[groups] as usize, pad);
-        let own_start = &self.own_start;
-        // Runs of groups per task: a task per group spent more time in rayon than in the rows.
-        let tasks = groups.div_ceil(GROUPS_PER_TASK);
-        let first = |t: usize| (t * GROUPS_PER_TASK).min(groups);
-        let blocks = crate::split_lengths(
-            &mut self.gather_own,
-            (0..tasks).map(|t| (own_start[first(t + 1)] - own_start[first(t)]) as usize),
-        );
-        blocks.into_par_iter().enumerate().for_each(|(t, block)| {
-            block.fill(pad);
-            let base = own_start[first(t)];
-            for g in first(t)..first(t + 1) {
-                let at = &mut block[(own_start[g] - base) as usize..];
-                for i in g * GROUP..((g + 1) * GROUP).min(n) {
-                    for (e, p) in (hstart[i]..hstart[i + 1]).enumerate() {
-                        at[e * GROUP + i % GROUP] = p;
-                    }
-                }
-            }
-        });
-    }
 }
 
 /// The squared cutoff of each pair.

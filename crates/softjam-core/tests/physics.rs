@@ -269,21 +269,51 @@ fn radius_queries_are_brute_force() {
     }
 }
 
-/// The gather rows (which the transpose builds in parallel, by ranges of particles that depend
-/// on the thread count) are the same for any number of threads.
+/// The tiles of one phase of the force pass run in parallel and add each pair's force to both
+/// of its particles: no particle may be written by two tiles of one phase, and every holder
+/// must be in exactly one tile. Box sizes from 3 to 12 cells a side (odd and even counts, one
+/// band and several), and the tiles do not depend on the thread count.
+fn tiles_of_a_phase_write_disjoint_particles<const D: usize>(sizes: &[usize], phi: f64) {
+    for &n in sizes {
+        let (pos, radii, bx) = cell_ordered_config::<D>(n, phi, 17);
+        let l = list(&pos, &radii, &bx, 0.3);
+        let tiles = l.tiles();
+        assert!(tiles.count() > 1, "n = {n}: a cell-ordered list has several tiles");
+        let mut holder_seen = vec![0u32; n];
+        for p in 0..softjam_core::tiles::PHASES {
+            let mut writer = vec![usize::MAX; n];
+            for t in tiles.phase(p) {
+                for &(lo, hi) in tiles.ranges(t) {
+                    for i in lo as usize..hi as usize {
+                        holder_seen[i] += 1;
+                        for j in std::iter::once(i as u32).chain(l.half_neighbours(i).iter().copied()) {
+                            let w = &mut writer[j as usize];
+                            assert!(
+                                *w == usize::MAX || *w == t,
+                                "n = {n}, phase {p}: particle {j} written by tiles {} and {t}",
+                                *w
+                            );
+                            *w = t;
+                        }
+                    }
+                }
+            }
+        }
+        assert!(holder_seen.iter().all(|&c| c == 1), "n = {n}: holders in one tile each");
+        let other = with_threads(3, || list(&pos, &radii, &bx, 0.3));
+        assert_eq!(other.tiles(), tiles);
+    }
+}
+
 #[test]
-fn gather_rows_do_not_depend_on_the_thread_count() {
-    let (pos, radii, bx) = cell_ordered_config::<2>(40_000, 0.9, 11);
-    let rows = |threads: usize| {
-        let l = with_threads(threads, || list(&pos, &radii, &bx, 0.3));
-        let groups = l.len().div_ceil(softjam_core::neighbour::GROUP);
-        (0..groups)
-            .map(|g| (l.incoming_block(g).0.to_vec(), l.own_block(g).0.to_vec()))
-            .collect::<Vec<_>>()
-    };
-    let one = rows(1);
-    assert_eq!(one, rows(3));
-    assert_eq!(one, rows(8));
+fn tiles_of_a_phase_write_disjoint_particles_2d() {
+    // 3, 4, 5, 7 and 12 cells a side at φ = 0.9 with the cutoff 1.7.
+    tiles_of_a_phase_write_disjoint_particles::<2>(&[24, 40, 64, 120, 360], 0.9);
+}
+
+#[test]
+fn tiles_of_a_phase_write_disjoint_particles_3d() {
+    tiles_of_a_phase_write_disjoint_particles::<3>(&[110, 240, 500, 1300, 4096], 0.7);
 }
 
 /// The force pass skips the minimum image in the components of a block of pairs that cannot

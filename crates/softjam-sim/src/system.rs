@@ -108,9 +108,9 @@ impl<const D: usize> System<D> {
 
     /// Re-sorts the particles in cell order and rebuilds the Verlet list.
     pub fn rebuild(&mut self) -> Result<(), NeighbourError> {
-        // The pair forces are not needed across a build; freeing them first lets the sort's and
-        // the build's transient buffers take their place instead of adding to the peak.
-        self.scratch = PairScratch::default();
+        // What the force pass derived from the old list goes first, so the sort's and the
+        // build's transient buffers take its place instead of adding to the peak.
+        self.scratch.invalidate();
         let cutoff = VerletList::<D>::contact_cutoff(&self.radii, self.list.skin());
         let order = cell_order(&self.pos, &self.bx, cutoff);
         permute(&mut self.pos, &order);
