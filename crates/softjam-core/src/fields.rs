@@ -24,8 +24,10 @@ pub struct ForceSums {
 }
 
 /// Scratch of the force pass, kept between steps so the step loop does not allocate: the
-/// forces being summed, in d = 2 the 1/D_ij of every pair, and per block of pairs which
-/// components may need the minimum image (those two derived from one list build).
+/// forces being summed, the 1/D_ij of every pair, and per block of pairs which components may
+/// need the minimum image (those two derived from one list build). 1/D_ij is one load where
+/// R_i + R_j is two and an add (the d = 3 force pass is 13 % faster with it, for 8 bytes a
+/// pair).
 #[derive(Debug, Default)]
 pub struct PairScratch<const D: usize> {
     /// F_i as f64 bits while the pairs are added in: the tiles of a phase write disjoint
@@ -72,12 +74,6 @@ impl<const D: usize> PairScratch<D> {
             + self.image.capacity()
             + self.image_at.capacity() * 4
     }
-
-    /// Whether 1/D_ij is kept per pair: one load, where D_ij = R_i + R_j is two loads and an
-    /// add, which the load ports feel (the d = 2 force pass is 10 % faster with it). It costs 8
-    /// bytes a pair: 19 bytes a particle in d = 2, and 36 in d = 3 (there D_ij is read from
-    /// the radii, 8 % slower).
-    pub const KEEPS_INVERSE_DIAMETERS: bool = D == 2;
 
     /// A scratch whose force pass takes the minimum image of every pair in every component:
     /// the reference the per-block shortcut is tested against.
@@ -297,15 +293,13 @@ fn pair_pass<const D: usize, P: PairPotential>(
         scratch.acc = zeros(n);
     }
     if scratch.derived_from != Some(list.generation()) {
-        if PairScratch::<D>::KEEPS_INVERSE_DIAMETERS {
-            fill_inverse_diameters(radii, list, &mut scratch.inv_d);
-        }
+        fill_inverse_diameters(radii, list, &mut scratch.inv_d);
         image_masks(list, bx, scratch);
         scratch.derived_from = Some(list.generation());
     }
     let tiles = list.tiles();
     let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
-    let kept = PairScratch::<D>::KEEPS_INVERSE_DIAMETERS.then_some(&scratch.inv_d[..]);
+    let inv_d = &scratch.inv_d;
     let (acc, image, image_at) = (&scratch.acc[..n], &scratch.image, &scratch.image_at);
     let mut sums = Vec::with_capacity(tiles.count());
     for p in 0..PHASES {
@@ -316,7 +310,6 @@ fn pair_pass<const D: usize, P: PairPotential>(
                 let mut lanes = Lanes::default();
                 let mut r2 = [0.0f64; BLOCK];
                 let mut d = [[0.0f64; D]; BLOCK];
-                let mut diam = [0.0f64; BLOCK];
                 let mut masks = image[image_at[t] as usize..].iter();
                 for (p0, p1) in pair_ranges(list, tiles, t) {
                     for k0 in (p0..p1).step_by(BLOCK) {
@@ -325,25 +318,14 @@ fn pair_pass<const D: usize, P: PairPotential>(
                         let mut v = Vectors {
                             d: &mut d,
                             r2: &mut r2,
-                            diam: &mut diam,
                         };
                         let mask = masks.next().copied().unwrap_or(ALL);
-                        match (mask, kept.is_none()) {
-                            (0, false) => v.fill::<0, false>(bx, pos, radii, ends),
-                            (1, false) => v.fill::<1, false>(bx, pos, radii, ends),
-                            (_, false) => v.fill::<ALL, false>(bx, pos, radii, ends),
-                            (0, true) => v.fill::<0, true>(bx, pos, radii, ends),
-                            (1, true) => v.fill::<1, true>(bx, pos, radii, ends),
-                            (_, true) => v.fill::<ALL, true>(bx, pos, radii, ends),
+                        match mask {
+                            0 => v.fill::<0>(bx, pos, ends),
+                            1 => v.fill::<1>(bx, pos, ends),
+                            _ => v.fill::<ALL>(bx, pos, ends),
                         }
-                        match kept {
-                            Some(inv_d) => {
-                                pot.batch(&mut r2[..len], &inv_d[k0..k0 + len], &mut lanes)
-                            }
-                            None => {
-                                pot.batch_from_diameters(&mut r2[..len], &diam[..len], &mut lanes)
-                            }
-                        }
+                        pot.batch(&mut r2[..len], &inv_d[k0..k0 + len], &mut lanes);
                         scatter(acc, ends, &d[..len], &r2[..len]);
                     }
                 }
@@ -388,11 +370,10 @@ fn pair_ranges<'a, const D: usize>(
 /// Every component needs the minimum image.
 const ALL: u8 = u8::MAX;
 
-/// A block's pair vectors r_i − r_j, their r² and (with `RADII`) D_ij = R_i + R_j.
+/// A block's pair vectors r_i − r_j and their r².
 struct Vectors<'a, const D: usize> {
     d: &'a mut [Vector<D>; BLOCK],
     r2: &'a mut [f64; BLOCK],
-    diam: &'a mut [f64; BLOCK],
 }
 
 impl<const D: usize> Vectors<'_, D> {
@@ -400,11 +381,10 @@ impl<const D: usize> Vectors<'_, D> {
     /// of `IMAGE`'s bits: in the others it would give back the plain difference anyway
     /// ([`image_masks`]), so the values are those of [`PeriodicBox::delta`] bit for bit.
     #[inline(always)]
-    fn fill<const IMAGE: u8, const RADII: bool>(
+    fn fill<const IMAGE: u8>(
         &mut self,
         bx: &PeriodicBox<D>,
         pos: &[Vector<D>],
-        radii: &[f64],
         (firsts, seconds): (&[u32], &[u32]),
     ) {
         for (k, (&i, &j)) in firsts.iter().zip(seconds).enumerate() {
@@ -420,9 +400,6 @@ impl<const D: usize> Vectors<'_, D> {
                 };
             }
             self.r2[k] = crate::dot(d, d);
-            if RADII {
-                self.diam[k] = radii[i] + radii[j];
-            }
         }
     }
 }

@@ -26,13 +26,6 @@ pub trait PairPotential: Copy + Send + Sync {
         }
     }
 
-    /// [`Self::batch`] from D_ij instead of 1/D_ij.
-    fn batch_from_diameters(&self, terms: &mut [f64], diam: &[f64], acc: &mut Lanes) {
-        for (k, (t, &d)) in terms.iter_mut().zip(diam).enumerate() {
-            *t = self.term(*t, d, k, acc);
-        }
-    }
-
     /// One pair of a batch, the k-th.
     #[inline(always)]
     fn term(&self, r2: f64, d: f64, k: usize, acc: &mut Lanes) -> f64 {
@@ -98,33 +91,6 @@ impl PairPotential for Harmonic {
             e[k] += s * s;
             c[k] += u64::from(s > 0.0);
             *t = 2.0 * inv * s / r;
-        }
-    }
-
-    /// With y = 1/(D r): s = max(1 − r² y, 0) = max(1 − r/D, 0), V = s², −U′/r = 2 s y; one
-    /// division for two pairs, y_a = (D_b r_b)/(D_a r_a D_b r_b), and lanes as in `batch`.
-    fn batch_from_diameters(&self, terms: &mut [f64], diam: &[f64], acc: &mut Lanes) {
-        const W: usize = LANES;
-        let (e, c) = (&mut acc.e, &mut acc.c);
-        let n = terms.len().min(diam.len());
-        let (head, tail) = terms[..n].split_at_mut(n - n % W);
-        for (t, dd) in head.chunks_exact_mut(W).zip(diam.chunks_exact(W)) {
-            let x: [f64; W] = std::array::from_fn(|k| dd[k] * crate::max(t[k].sqrt(), 1e-150));
-            let q: [f64; 2] = std::array::from_fn(|k| 1.0 / (x[k] * x[k + 2]));
-            let y = [x[2] * q[0], x[3] * q[1], x[0] * q[0], x[1] * q[1]];
-            for k in 0..W {
-                let s = crate::max(1.0 - t[k] * y[k], 0.0);
-                e[k] += s * s;
-                c[k] += u64::from(s > 0.0);
-                t[k] = 2.0 * s * y[k];
-            }
-        }
-        for (k, t) in tail.iter_mut().enumerate() {
-            let y = 1.0 / (diam[n - n % W + k] * crate::max(t.sqrt(), 1e-300));
-            let s = crate::max(1.0 - *t * y, 0.0);
-            e[k] += s * s;
-            c[k] += u64::from(s > 0.0);
-            *t = 2.0 * s * y;
         }
     }
 
