@@ -302,7 +302,7 @@ fn pair_pass<const D: usize, P: PairPotential>(
     let inv_d = &scratch.inv_d;
     let (acc, image, image_at) = (&scratch.acc[..n], &scratch.image, &scratch.image_at);
     let mut sums = Vec::with_capacity(tiles.count());
-    for p in 0..PHASES {
+    for p in (0..PHASES).filter(|&p| !tiles.phase(p).is_empty()) {
         let phase: Vec<(f64, u64)> = tiles
             .phase(p)
             .into_par_iter()

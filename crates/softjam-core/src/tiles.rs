@@ -18,8 +18,10 @@
 pub const PHASES: usize = 4;
 
 /// Tiles wanted per phase, so that a phase splits evenly over the threads. Bands are cut only
-/// when the slabs alone give fewer (small boxes in d = 3).
-const TILES_PER_PHASE: usize = 32;
+/// when the slabs alone give fewer (small boxes in d = 3): two more phases, each a wait for the
+/// slowest thread. 12: of 8, 12, 16, 32 and 64 the fastest at N = 2^14 and 2^16 in d = 3
+/// (16 and 13 tiles a phase there).
+const TILES_PER_PHASE: usize = 12;
 
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct Tiles {
