@@ -287,7 +287,6 @@ fn pair_pass<const D: usize, P: PairPotential>(
     scratch: &mut PairScratch<D>,
 ) -> Vec<(f64, u64)> {
     let n = pos.len();
-    // Of the same length as `pos`, so the bounds check of pos[i] covers radii[i] too.
     let radii = &radii[..n];
     if scratch.acc.len() != n {
         scratch.acc = zeros(n);
