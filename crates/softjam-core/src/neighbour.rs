@@ -385,7 +385,7 @@ impl<const D: usize> VerletList<D> {
         };
         let chunks = n.div_ceil(CHUNK);
         // Half rows (j > i), built per chunk of particles in parallel, concatenated in order.
-        let (rows, tiles): (Vec<(Vec<u32>, Vec<u32>)>, Tiles) = if grid.nc < 3 {
+        let (rows, tiles): (Vec<ChunkRows>, Tiles) = if grid.nc < 3 {
             let rows = (0..chunks)
                 .into_par_iter()
                 .map(|c| {
@@ -557,8 +557,10 @@ impl<const D: usize> VerletList<D> {
         self.generation = GENERATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         Ok(())
     }
-
 }
+
+/// One chunk's half rows: the row lengths and the rows one after the other.
+type ChunkRows = (Vec<u32>, Vec<u32>);
 
 /// The squared cutoff of each pair.
 trait PairCut: Sync {

@@ -142,7 +142,10 @@ mod tests {
         let bands = *tiles_per_layer.values().next().expect("a layer");
         assert!(tiles_per_layer.values().all(|&b| b == bands));
         if bands > 1 {
-            assert!(bands % 2 == 0 && widths.iter().all(|&w| w >= 2), "nc {nc}: {widths:?}");
+            assert!(
+                bands % 2 == 0 && widths.iter().all(|&w| w >= 2),
+                "nc {nc}: {widths:?}"
+            );
         }
         (nc & !1, bands)
     }

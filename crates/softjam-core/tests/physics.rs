@@ -278,7 +278,10 @@ fn tiles_of_a_phase_write_disjoint_particles<const D: usize>(sizes: &[usize], ph
         let (pos, radii, bx) = cell_ordered_config::<D>(n, phi, 17);
         let l = list(&pos, &radii, &bx, 0.3);
         let tiles = l.tiles();
-        assert!(tiles.count() > 1, "n = {n}: a cell-ordered list has several tiles");
+        assert!(
+            tiles.count() > 1,
+            "n = {n}: a cell-ordered list has several tiles"
+        );
         let mut holder_seen = vec![0u32; n];
         for p in 0..softjam_core::tiles::PHASES {
             let mut writer = vec![usize::MAX; n];
@@ -286,7 +289,9 @@ fn tiles_of_a_phase_write_disjoint_particles<const D: usize>(sizes: &[usize], ph
                 for &(lo, hi) in tiles.ranges(t) {
                     for i in lo as usize..hi as usize {
                         holder_seen[i] += 1;
-                        for j in std::iter::once(i as u32).chain(l.half_neighbours(i).iter().copied()) {
+                        for j in
+                            std::iter::once(i as u32).chain(l.half_neighbours(i).iter().copied())
+                        {
                             let w = &mut writer[j as usize];
                             assert!(
                                 *w == usize::MAX || *w == t,
@@ -299,7 +304,10 @@ fn tiles_of_a_phase_write_disjoint_particles<const D: usize>(sizes: &[usize], ph
                 }
             }
         }
-        assert!(holder_seen.iter().all(|&c| c == 1), "n = {n}: holders in one tile each");
+        assert!(
+            holder_seen.iter().all(|&c| c == 1),
+            "n = {n}: holders in one tile each"
+        );
         let other = with_threads(3, || list(&pos, &radii, &bx, 0.3));
         assert_eq!(other.tiles(), tiles);
     }
