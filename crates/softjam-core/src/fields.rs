@@ -1,7 +1,7 @@
 //! The one pair-sum kernel and the per-particle fields built on it: F_i, V_i and dV_i/dt.
 
 use crate::potential::Lanes;
-use crate::tiles::{Tiles, PHASES};
+use crate::tiles::PHASES;
 use crate::{PairPotential, PeriodicBox, Vector, VerletList};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
@@ -31,7 +31,7 @@ pub struct ForceSums {
 #[derive(Debug, Default)]
 pub struct PairScratch<const D: usize> {
     /// F_i as f64 bits while the pairs are added in: the tiles of a phase write disjoint
-    /// particles ([`Tiles`]), but not disjoint slices, so the writes go through relaxed atomics
+    /// particles ([`crate::tiles::Tiles`]), but not disjoint slices, so the writes go through relaxed atomics
     /// (plain loads and stores on x86-64; no read-modify-write instruction). Zero between passes.
     acc: Vec<[AtomicU64; D]>,
     inv_d: Vec<f64>,
@@ -99,7 +99,7 @@ impl<const D: usize> PairScratch<D> {
 const BLOCK: usize = 256;
 
 /// Computes F_i = Σ_j F_ij for every particle over the Verlet list, with the system sums.
-/// The pairs are worked through once each (i < j), tile by tile ([`Tiles`]), a block of pairs
+/// The pairs are worked through once each (i < j), tile by tile ([`crate::tiles::Tiles`]), a block of pairs
 /// at a time: the minimum-image vectors and r², then the pair terms −U′/r (a batch the
 /// compiler vectorises), then F_ij added to F_i and subtracted from F_j. Each tile has a fixed
 /// order and the phases run one after the other, so every sum has a fixed order.
@@ -309,24 +309,21 @@ fn pair_pass<const D: usize, P: PairPotential>(
                 let mut lanes = Lanes::default();
                 let mut r2 = [0.0f64; BLOCK];
                 let mut d = [[0.0f64; D]; BLOCK];
-                let mut masks = image[image_at[t] as usize..].iter();
-                for (p0, p1) in pair_ranges(list, tiles, t) {
-                    for k0 in (p0..p1).step_by(BLOCK) {
-                        let len = BLOCK.min(p1 - k0);
-                        let ends = (&firsts[k0..k0 + len], &seconds[k0..k0 + len]);
-                        let mut v = Vectors {
-                            d: &mut d,
-                            r2: &mut r2,
-                        };
-                        let mask = masks.next().copied().unwrap_or(ALL);
-                        match mask {
-                            0 => v.fill::<0>(bx, pos, ends),
-                            1 => v.fill::<1>(bx, pos, ends),
-                            _ => v.fill::<ALL>(bx, pos, ends),
-                        }
-                        pot.batch(&mut r2[..len], &inv_d[k0..k0 + len], &mut lanes);
-                        scatter(acc, ends, &d[..len], &r2[..len]);
+                let masks = &image[image_at[t] as usize..image_at[t + 1] as usize];
+                for (&mask, block) in masks.iter().zip(tile_blocks(list, t)) {
+                    let len = block.len();
+                    let ends = (&firsts[block.clone()], &seconds[block.clone()]);
+                    let mut v = Vectors {
+                        d: &mut d,
+                        r2: &mut r2,
+                    };
+                    match mask {
+                        0 => v.fill::<0>(bx, pos, ends),
+                        1 => v.fill::<1>(bx, pos, ends),
+                        _ => v.fill::<ALL>(bx, pos, ends),
                     }
+                    pot.batch(&mut r2[..len], &inv_d[block], &mut lanes);
+                    scatter(acc, ends, &d[..len], &r2[..len]);
                 }
                 lanes.total()
             })
@@ -354,16 +351,19 @@ fn scatter<const D: usize>(
     }
 }
 
-/// Tile t's pairs: one pair-id range per holder range.
-fn pair_ranges<'a, const D: usize>(
-    list: &'a VerletList<D>,
-    tiles: &'a Tiles,
+/// Tile t's pairs in blocks of at most [`BLOCK`] pair ids, each holder range of the tile cut
+/// on its own: the order in which the force pass works through them and the image masks are
+/// kept.
+fn tile_blocks<const D: usize>(
+    list: &VerletList<D>,
     t: usize,
-) -> impl Iterator<Item = (usize, usize)> + 'a {
-    tiles
-        .ranges(t)
-        .iter()
-        .map(|&(lo, hi)| (list.half_offset(lo as usize), list.half_offset(hi as usize)))
+) -> impl Iterator<Item = std::ops::Range<usize>> + '_ {
+    list.tiles().ranges(t).iter().flat_map(|&(lo, hi)| {
+        let (p0, p1) = (list.half_offset(lo as usize), list.half_offset(hi as usize));
+        (p0..p1)
+            .step_by(BLOCK)
+            .map(move |k0| k0..(k0 + BLOCK).min(p1))
+    })
 }
 
 /// Every component needs the minimum image.
@@ -415,16 +415,11 @@ fn image_masks<const D: usize>(
     scratch: &mut PairScratch<D>,
 ) {
     let tiles = list.tiles();
-    let blocks = |t: usize| -> usize {
-        pair_ranges(list, tiles, t)
-            .map(|(p0, p1)| (p1 - p0).div_ceil(BLOCK))
-            .sum()
-    };
     crate::reset_exact(&mut scratch.image_at, tiles.count() + 1);
     let mut at = 0u32;
     scratch.image_at.push(0);
     for t in 0..tiles.count() {
-        at += blocks(t) as u32;
+        at += tile_blocks(list, t).count() as u32;
         scratch.image_at.push(at);
     }
     crate::fill_exact(&mut scratch.image, at as usize, ALL);
@@ -445,20 +440,13 @@ fn image_masks<const D: usize>(
     );
     let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
     pieces.into_par_iter().enumerate().for_each(|(t, masks)| {
-        let mut masks = masks.iter_mut();
-        for (p0, p1) in pair_ranges(list, tiles, t) {
-            for k0 in (p0..p1).step_by(BLOCK) {
-                let range = k0..(k0 + BLOCK).min(p1);
-                let mut mask = 0;
-                for (&i, &j) in firsts[range.clone()].iter().zip(&seconds[range]) {
-                    let (a, b) = (&xb[i as usize], &xb[j as usize]);
-                    for k in 0..D {
-                        let safe = inside(a[k]) && inside(b[k]) && (a[k] - b[k]).abs() < reach;
-                        mask |= u8::from(!safe) << k;
-                    }
-                }
-                if let Some(m) = masks.next() {
-                    *m = mask;
+        for (mask, block) in masks.iter_mut().zip(tile_blocks(list, t)) {
+            *mask = 0;
+            for (&i, &j) in firsts[block.clone()].iter().zip(&seconds[block]) {
+                let (a, b) = (&xb[i as usize], &xb[j as usize]);
+                for k in 0..D {
+                    let safe = inside(a[k]) && inside(b[k]) && (a[k] - b[k]).abs() < reach;
+                    *mask |= u8::from(!safe) << k;
                 }
             }
         }

@@ -71,6 +71,19 @@ fn stable_order(keys: &[u32], cells: usize) -> Vec<u32> {
     items.into_par_iter().map(AtomicU32::into_inner).collect()
 }
 
+/// Where each key's items begin once sorted by key (each below `keys_below`), one entry past
+/// the last: the offsets that go with [`stable_order`].
+fn key_starts(keys: &[u32], keys_below: usize) -> Vec<u32> {
+    let mut start = vec![0u32; keys_below + 1];
+    for &k in keys {
+        start[k as usize + 1] += 1;
+    }
+    for c in 0..keys_below {
+        start[c + 1] += start[c];
+    }
+    start
+}
+
 /// Cells of side ≥ r_cut, at least 3 per side for the stencil to be correct; boxes narrower
 /// than 3 cells fall back to an all-pairs search.
 struct Grid<const D: usize> {
@@ -128,14 +141,7 @@ impl<const D: usize> Grid<D> {
 
     /// Start offsets per cell: where each cell's particles begin once sorted by cell.
     fn cell_starts(&self, keys: &[u32]) -> Vec<u32> {
-        let mut start = vec![0u32; self.cells() + 1];
-        for &k in keys {
-            start[k as usize + 1] += 1;
-        }
-        for c in 0..self.cells() {
-            start[c + 1] += start[c];
-        }
-        start
+        key_starts(keys, self.cells())
     }
 
     /// Returns (start offsets per cell, particle indices grouped by cell in index order).
@@ -264,22 +270,16 @@ impl<const D: usize> VerletList<D> {
 
     fn incoming(&self) -> &Incoming {
         self.incoming.get_or_init(|| {
+            // The pair ids sorted by their second particle, stably: each particle's incoming
+            // pairs in pair-id order.
             let n = self.len();
-            let mut start = vec![0u32; n + 1];
-            for &j in &self.half {
-                start[j as usize + 1] += 1;
+            Incoming {
+                start: key_starts(&self.half, n),
+                holders: stable_order(&self.half, n)
+                    .into_par_iter()
+                    .map(|p| self.half_first[p as usize])
+                    .collect(),
             }
-            for i in 0..n {
-                start[i + 1] += start[i];
-            }
-            let mut next = start.clone();
-            let mut holders = vec![0u32; self.half.len()];
-            for (&j, &i) in self.half.iter().zip(&self.half_first) {
-                let at = &mut next[j as usize];
-                holders[*at as usize] = i;
-                *at += 1;
-            }
-            Incoming { start, holders }
         })
     }
 
@@ -482,19 +482,17 @@ impl<const D: usize> VerletList<D> {
                                 Some((r, wraps)) if r.start == own.end => (r.end, 1, *wraps),
                                 _ => (own.end, 0, false),
                             };
-                            let head = own.start..end;
-                            k += if wraps {
-                                scan_run::<D, C, true>(bx, pos, cut, i, head, out)
-                            } else {
-                                scan_run::<D, C, false>(bx, pos, cut, i, head, out)
-                            };
-                            for (r, wraps) in &fwd[skip..] {
-                                let out = &mut out[k..];
-                                k += if *wraps {
-                                    scan_run::<D, C, true>(bx, pos, cut, i, r.clone(), out)
-                                } else {
-                                    scan_run::<D, C, false>(bx, pos, cut, i, r.clone(), out)
+                            let scan =
+                                |run: std::ops::Range<usize>, wraps: bool, out: &mut [u32]| {
+                                    if wraps {
+                                        scan_run::<D, C, true>(bx, pos, cut, i, run, out)
+                                    } else {
+                                        scan_run::<D, C, false>(bx, pos, cut, i, run, out)
+                                    }
                                 };
+                            k += scan(own.start..end, wraps, out);
+                            for (r, wraps) in &fwd[skip..] {
+                                k += scan(r.clone(), *wraps, &mut out[k..]);
                             }
                         } else {
                             for r in std::iter::once(own).chain(fwd.iter().map(|r| r.0.clone())) {

@@ -22,20 +22,15 @@ pub trait PairPotential: Copy + Send + Sync {
     /// override it with a branch-free loop the compiler can vectorise.
     fn batch(&self, terms: &mut [f64], inv_d: &[f64], acc: &mut Lanes) {
         for (k, (t, &inv)) in terms.iter_mut().zip(inv_d).enumerate() {
-            *t = self.term(*t, 1.0 / inv, k, acc);
-        }
-    }
-
-    /// One pair of a batch, the k-th.
-    #[inline(always)]
-    fn term(&self, r2: f64, d: f64, k: usize, acc: &mut Lanes) -> f64 {
-        if r2 < d * d {
-            let (v, f) = self.energy_and_force_over_r(r2, d);
-            acc.e[k % LANES] += v;
-            acc.c[k % LANES] += 1;
-            f
-        } else {
-            0.0
+            let d = 1.0 / inv;
+            *t = if *t < d * d {
+                let (v, f) = self.energy_and_force_over_r(*t, d);
+                acc.e[k % LANES] += v;
+                acc.c[k % LANES] += 1;
+                f
+            } else {
+                0.0
+            };
         }
     }
 }
