@@ -5,22 +5,28 @@
 //! The half list holds each pair under a particle whose cell is the other's or one of its
 //! forward cells: offsets −1, 0 or +1 in every component, the last non-zero one +1. So a holder
 //! in cell c writes to cells within ±1 of c in the component d − 2 (the "band" axis) and c or
-//! c + 1 in the slowest component d − 1 (the "slab" axis). A tile is the cells of one slab (a
-//! run of layers along d − 1) and one band (a run of rows along d − 2). With an even number of
-//! slabs and an even number of bands, each band at least two rows wide, two tiles whose slabs
-//! have the same parity and whose bands have the same parity write disjoint sets of particles:
-//! a same-parity slab is at least one whole slab away (past the +1 layer), a same-parity band
-//! one whole band of ≥ 2 rows (past the ±1 rows). The four parity classes are the phases.
+//! c + 1 in the slowest component d − 1 (the layer axis). The layers are cut into chunks of at
+//! least two consecutive layers. The holders of a chunk's layers but its last write only
+//! inside the chunk; those of its last layer write that layer and the first of the next chunk.
+//! So the chunks' bodies can run side by side, then the chunks' last layers: two chunks' last
+//! layers are at least two layers apart. Along the band axis a tile is one band (a run of
+//! rows); with an even number of bands, each at least two rows wide, two bands of the same
+//! parity are a whole band of ≥ 2 rows apart (past the ±1 rows). A phase is (body or last
+//! layer) × band parity. Bodies and last layers, rather than the even and odd layers of slabs
+//! one layer thick, because that splits evenly over two threads whatever the number of
+//! layers: 26 one-layer slabs (d = 3, N = 2^16) make two phases of 13 tiles, 7 for one thread
+//! and 6 for the other.
 //! The tiling depends on the grid only, never on the number of threads, and each tile is worked
 //! through in order, so the sums come out the same for any number of threads.
 
-/// Phases per force pass (slab parity × band parity).
+/// Phases per force pass ((body or last layer) × band parity).
 pub const PHASES: usize = 4;
 
-/// Tiles wanted per phase, so that a phase splits evenly over the threads. Bands are cut only
-/// when the slabs alone give fewer (small boxes in d = 3): two more phases, each a wait for the
-/// slowest thread. 12: of 8, 12, 16, 32 and 64 the fastest at N = 2^14 and 2^16 in d = 3
-/// (16 and 13 tiles a phase there).
+/// Tiles wanted per phase, so that a phase splits evenly over the threads: the number of
+/// chunks (an even number, so that halves of the chunks hold halves of the layers). Bands are
+/// cut only when the box has too few layers for that many chunks (small boxes in d = 3): two
+/// more phases, each a wait for the slowest thread. 12: of 8, 12, 16, 32 and 64 the fastest at
+/// N = 2^14 and 2^16 in d = 3 with one-layer slabs.
 const TILES_PER_PHASE: usize = 12;
 
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -48,20 +54,21 @@ impl Tiles {
     pub fn for_cells<const D: usize>(nc: usize, cell_start: &[u32]) -> Self {
         assert!(nc >= 3 && D >= 2, "tiles need at least 3 cells a side");
         assert_eq!(cell_start.len(), nc.pow(D as u32) + 1);
-        // An even number of slabs, one layer each; the last takes two when nc is odd.
-        let slabs = nc & !1;
-        let slab_of = |z: usize| z.min(slabs - 1);
-        let per_phase = slabs / 2;
-        let bands = if per_phase >= TILES_PER_PHASE || nc < 4 {
+        // Chunks of at least two layers, an even number of them where there is room.
+        let chunks = (TILES_PER_PHASE.min(nc / 2) & !1).max(1);
+        let chunk_of = |z: usize| z * chunks / nc;
+        let last = |z: usize| z + 1 == nc || chunk_of(z + 1) != chunk_of(z);
+        let bands = if chunks >= TILES_PER_PHASE || nc < 4 {
             1
         } else {
-            (2 * TILES_PER_PHASE.div_ceil(per_phase)).min((nc / 2) & !1)
+            (2 * TILES_PER_PHASE.div_ceil(chunks)).min((nc / 2) & !1)
         };
         let band_of = |y: usize| y * bands / nc;
         let row = nc.pow(D as u32 - 2);
         let layer = row * nc;
-        // Per tile (slab, band), one cell range per layer: rows of a band are consecutive.
-        let mut tiles: Vec<Vec<(u32, u32)>> = vec![Vec::new(); slabs * bands];
+        // Per tile (chunk, last layer or not, band), one cell range per layer (rows of a band
+        // are consecutive), joined where the next layer's range follows on (one band).
+        let mut tiles: Vec<Vec<(u32, u32)>> = vec![Vec::new(); chunks * 2 * bands];
         for z in 0..nc {
             let mut y = 0;
             while y < nc {
@@ -72,8 +79,11 @@ impl Tiles {
                 }
                 let (c0, c1) = (z * layer + y * row, z * layer + y1 * row);
                 let (lo, hi) = (cell_start[c0], cell_start[c1]);
-                if hi > lo {
-                    tiles[slab_of(z) * bands + b].push((lo, hi));
+                let tile = &mut tiles[(2 * chunk_of(z) + usize::from(last(z))) * bands + b];
+                match tile.last_mut() {
+                    Some(r) if r.1 == lo => r.1 = hi,
+                    _ if hi > lo => tile.push((lo, hi)),
+                    _ => {}
                 }
                 y = y1;
             }
@@ -117,50 +127,65 @@ impl Tiles {
 mod tests {
     use super::*;
 
-    /// Cells a side → (slabs, bands) as the tiling cuts them: the counts the write-disjointness
-    /// argument needs (even, bands at least two rows wide).
-    fn cut(nc: usize, d: u32) -> (usize, usize) {
+    /// The tiles of a grid of nc^d cells with one particle each, so that particle = cell.
+    fn grid_tiles(nc: usize, d: u32) -> Tiles {
         let starts: Vec<u32> = (0..=nc.pow(d) as u32).collect();
-        let t = match d {
+        match d {
             2 => Tiles::for_cells::<2>(nc, &starts),
             _ => Tiles::for_cells::<3>(nc, &starts),
-        };
-        let row = nc.pow(d - 2) as u32;
-        let layer = row * nc as u32;
-        // Each range is one layer's rows of one band; count the distinct layers and bands.
-        let mut layers = std::collections::BTreeSet::new();
-        let mut widths = std::collections::BTreeSet::new();
-        let mut tiles_per_layer = std::collections::BTreeMap::new();
-        for k in 0..t.count() {
-            for &(lo, hi) in t.ranges(k) {
-                layers.insert(lo / layer);
-                widths.insert((hi - lo) / row);
-                *tiles_per_layer.entry(lo / layer).or_insert(0usize) += 1;
-            }
         }
-        assert_eq!(layers.len(), nc);
-        let bands = *tiles_per_layer.values().next().expect("a layer");
-        assert!(tiles_per_layer.values().all(|&b| b == bands));
-        if bands > 1 {
-            assert!(
-                bands % 2 == 0 && widths.iter().all(|&w| w >= 2),
-                "nc {nc}: {widths:?}"
-            );
-        }
-        (nc & !1, bands)
     }
 
+    /// The cells a holder in cell c may write: c and its forward cells (offsets −1, 0 or +1,
+    /// the last non-zero one +1), periodic.
+    fn written(c: usize, nc: usize, d: u32) -> Vec<usize> {
+        let coords: Vec<usize> = (0..d).map(|k| c / nc.pow(k) % nc).collect();
+        let mut out = Vec::new();
+        for code in 0..3usize.pow(d) {
+            let off: Vec<i64> = (0..d).map(|k| (code / 3usize.pow(k) % 3) as i64 - 1).collect();
+            if off.iter().rev().find(|&&o| o != 0).is_some_and(|&o| o < 0) {
+                continue;
+            }
+            let cell = (0..d as usize)
+                .map(|k| (coords[k] as i64 + off[k]).rem_euclid(nc as i64) as usize * nc.pow(k as u32))
+                .sum();
+            out.push(cell);
+        }
+        out
+    }
+
+    /// On every grid from 3 to 39 cells a side: each cell is in one tile, no two tiles of a
+    /// phase may write the same cell, and a phase has enough tiles to share out where the box
+    /// has the room.
     #[test]
-    fn bands_are_even_and_at_least_two_rows_wide() {
+    fn tiles_of_a_phase_write_disjoint_cells() {
         for nc in 3..40 {
             for d in [2, 3] {
-                let (slabs, bands) = cut(nc, d);
-                assert_eq!(slabs % 2, 0);
-                assert!(bands == 1 || bands * 2 <= nc, "nc {nc}: {bands} bands");
-                // Enough tiles per phase to share out, where the box has the room.
-                if nc >= 8 {
-                    assert!(slabs / 2 * bands.div_ceil(2) >= TILES_PER_PHASE.min(nc / 2));
+                let t = grid_tiles(nc, d);
+                let cells = nc.pow(d);
+                let mut seen = vec![0; cells];
+                for p in 0..PHASES {
+                    let mut writer = vec![usize::MAX; cells];
+                    for k in t.phase(p) {
+                        for &(lo, hi) in t.ranges(k) {
+                            for c in lo as usize..hi as usize {
+                                seen[c] += 1;
+                                for w in written(c, nc, d) {
+                                    assert!(
+                                        writer[w] == usize::MAX || writer[w] == k,
+                                        "nc {nc}, d {d}, phase {p}: cell {w} by tiles {} and {k}",
+                                        writer[w]
+                                    );
+                                    writer[w] = k;
+                                }
+                            }
+                        }
+                    }
+                    if nc >= 8 && !t.phase(p).is_empty() {
+                        assert!(t.phase(p).len() >= TILES_PER_PHASE.min(nc / 2), "nc {nc}");
+                    }
                 }
+                assert!(seen.iter().all(|&s| s == 1), "nc {nc}, d {d}");
             }
         }
     }
