@@ -563,6 +563,11 @@ type ChunkRows = (Vec<u32>, Vec<u32>);
 /// The squared cutoff of each pair.
 trait PairCut: Sync {
     fn cut2(&self, i: usize, j: usize) -> f64;
+
+    /// cut2(i, j) for the j of a run, in order.
+    fn cut2_run(&self, i: usize, run: std::ops::Range<usize>) -> impl Iterator<Item = f64> + '_ {
+        run.map(move |j| self.cut2(i, j))
+    }
 }
 
 /// (R_i + R_j + skin)², the simulator's list.
@@ -576,6 +581,16 @@ impl PairCut for RadiiCut<'_> {
     fn cut2(&self, i: usize, j: usize) -> f64 {
         let c = self.radii[i] + self.radii[j] + self.skin;
         c * c
+    }
+
+    /// The radii of the run read in step with the positions, R_i once.
+    #[inline(always)]
+    fn cut2_run(&self, i: usize, run: std::ops::Range<usize>) -> impl Iterator<Item = f64> + '_ {
+        let (ri, skin) = (self.radii[i], self.skin);
+        self.radii[run].iter().map(move |&rj| {
+            let c = ri + rj + skin;
+            c * c
+        })
     }
 }
 
@@ -604,7 +619,8 @@ fn scan_run<const D: usize, C: PairCut, const WRAP: bool>(
     let xi = pos[i];
     let mut k = 0;
     let out = &mut out[..run.len()];
-    for (j, xj) in (run.start..).zip(&pos[run]) {
+    let cuts = cut.cut2_run(i, run.clone());
+    for ((j, xj), c2) in (run.start..).zip(&pos[run]).zip(cuts) {
         let mut r2 = 0.0;
         for a in 0..D {
             let d = xi[a] - xj[a];
@@ -612,7 +628,7 @@ fn scan_run<const D: usize, C: PairCut, const WRAP: bool>(
             r2 += d * d;
         }
         out[k] = j as u32;
-        k += usize::from(r2 < cut.cut2(i, j));
+        k += usize::from(r2 < c2);
     }
     k
 }

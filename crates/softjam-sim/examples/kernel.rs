@@ -88,7 +88,11 @@ fn go<const D: usize>(n: usize, phi: f64) {
         tc / n as f64 * 1e9,
         tb / n as f64 * 1e9
     );
-    println!("one rebuild {:.1} ns/particle", tr / n as f64 * 1e9);
+    println!(
+        "one rebuild {:.1} ns/particle; contacts per particle {:.2}",
+        tr / n as f64 * 1e9,
+        s.sums().contacts as f64 / n as f64
+    );
     let b1 = s.rebuilds();
     let t0 = Instant::now();
     for _ in 0..200 {
