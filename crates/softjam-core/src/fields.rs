@@ -94,9 +94,12 @@ impl<const D: usize> PairScratch<D> {
     }
 }
 
-/// Pairs per block: the block's distances and terms stay in L1. A multiple of the potential's
-/// lane count.
-const BLOCK: usize = 256;
+/// Pairs per block: the block's distances and terms stay in L1, and its image mask covers a
+/// short stretch of holders (more blocks away from the faces need no minimum image). A
+/// multiple of the potential's lane count. 64: of 32, 64, 128, 256 and 512 the fastest or
+/// level with it (kernel example, force pass at d = 3, N = 2^16: 50.5 ns/particle with 256,
+/// 46.7 with 64 on one thread; 28.6 and 27.8 on two).
+const BLOCK: usize = 64;
 
 /// Computes F_i = Σ_j F_ij for every particle over the Verlet list, with the system sums.
 /// The pairs are worked through once each (i < j), tile by tile ([`crate::tiles::Tiles`]), a block of pairs
@@ -457,10 +460,10 @@ fn image_masks<const D: usize>(
 fn fill_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D>, out: &mut Vec<f64>) {
     crate::fill_exact(out, list.half_pairs(), 0.0);
     let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
-    out.par_chunks_mut(BLOCK * 16)
+    out.par_chunks_mut(BLOCK * 64)
         .enumerate()
         .for_each(|(c, piece)| {
-            let at = c * BLOCK * 16;
+            let at = c * BLOCK * 64;
             let ends = firsts[at..].iter().zip(&seconds[at..]);
             for (x, (&i, &j)) in piece.iter_mut().zip(ends) {
                 *x = 1.0 / (radii[i as usize] + radii[j as usize]);
