@@ -90,12 +90,15 @@ struct Grid<const D: usize> {
     nc: usize,
     inv_width: f64,
     forward: Vec<[isize; D]>,
+    /// Index offset of each forward cell from a cell away from the box edges (all positive:
+    /// the last non-zero component of a forward offset is +1).
+    forward_delta: Vec<usize>,
 }
 
 impl<const D: usize> Grid<D> {
     fn new(bx: &PeriodicBox<D>, r_cut: f64) -> Self {
         let nc = ((bx.side() / r_cut).floor() as usize).max(1);
-        let forward = (0..3usize.pow(D as u32))
+        let forward: Vec<[isize; D]> = (0..3usize.pow(D as u32))
             .map(|s| {
                 let mut o = [0isize; D];
                 let mut r = s;
@@ -108,10 +111,15 @@ impl<const D: usize> Grid<D> {
             .filter(|o| o.iter().rev().find(|&&x| x != 0).is_some_and(|&x| x > 0))
             .collect();
         let width = bx.side() / nc as f64;
+        let forward_delta = forward
+            .iter()
+            .map(|o| (0..D).rev().fold(0isize, |a, k| a * nc as isize + o[k]) as usize)
+            .collect();
         Self {
             nc,
             inv_width: 1.0 / width,
             forward,
+            forward_delta,
         }
     }
 
@@ -156,6 +164,15 @@ impl<const D: usize> Grid<D> {
     /// than the distance checks.
     #[inline]
     fn forward_stencil(&self, c: &[usize; D], out: &mut [(usize, bool); 13]) -> usize {
+        // Most cells are away from the edges: one add per forward cell.
+        let inside = (0..D).all(|k| c[k] + 1 < self.nc && (k + 1 == D || c[k] >= 1));
+        if inside {
+            let cell = self.index(c);
+            for (slot, &delta) in out.iter_mut().zip(&self.forward_delta) {
+                *slot = (cell + delta, false);
+            }
+            return self.forward.len();
+        }
         for (slot, o) in out.iter_mut().zip(&self.forward) {
             let mut cc = [0; D];
             let mut wraps = false;
