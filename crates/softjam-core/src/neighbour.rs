@@ -93,6 +93,8 @@ struct Grid<const D: usize> {
     /// Index offset of each forward cell from a cell away from the box edges (all positive:
     /// the last non-zero component of a forward offset is +1).
     forward_delta: Vec<usize>,
+    /// The same as runs of consecutive cell indices [a, b): 2 in d = 2, 5 in d = 3.
+    forward_runs: Vec<(usize, usize)>,
 }
 
 impl<const D: usize> Grid<D> {
@@ -114,12 +116,20 @@ impl<const D: usize> Grid<D> {
         let forward_delta = forward
             .iter()
             .map(|o| (0..D).rev().fold(0isize, |a, k| a * nc as isize + o[k]) as usize)
-            .collect();
+            .collect::<Vec<usize>>();
+        let mut forward_runs: Vec<(usize, usize)> = Vec::new();
+        for &c in &forward_delta {
+            match forward_runs.last_mut() {
+                Some(r) if r.1 == c => r.1 = c + 1,
+                _ => forward_runs.push((c, c + 1)),
+            }
+        }
         Self {
             nc,
             inv_width: 1.0 / width,
             forward,
             forward_delta,
+            forward_runs,
         }
     }
 
@@ -157,6 +167,12 @@ impl<const D: usize> Grid<D> {
         (self.cell_starts(keys), stable_order(keys, self.cells()))
     }
 
+    /// Whether the forward cells of c are reached without crossing the box edge.
+    #[inline]
+    fn inside(&self, c: &[usize; D]) -> bool {
+        (0..D).all(|k| c[k] + 1 < self.nc && (k + 1 == D || c[k] >= 1))
+    }
+
     /// The (3^d − 1)/2 "forward" neighbour cells of c (offsets whose last non-zero component is
     /// +1), in a fixed order, written into `out` with whether reaching them crosses the box
     /// edge; returns how many. With at least 3 cells per side every unordered pair of adjacent
@@ -165,8 +181,7 @@ impl<const D: usize> Grid<D> {
     #[inline]
     fn forward_stencil(&self, c: &[usize; D], out: &mut [(usize, bool); 13]) -> usize {
         // Most cells are away from the edges: one add per forward cell.
-        let inside = (0..D).all(|k| c[k] + 1 < self.nc && (k + 1 == D || c[k] >= 1));
-        if inside {
+        if self.inside(c) {
             let cell = self.index(c);
             for (slot, &delta) in out.iter_mut().zip(&self.forward_delta) {
                 *slot = (cell + delta, false);
@@ -470,15 +485,32 @@ impl<const D: usize> VerletList<D> {
                         if cell != fwd_cell {
                             fwd_cell = cell;
                             fwd.clear();
-                            let m = grid.forward_stencil(&grid.coords(&pos[i]), &mut st);
-                            for &(cell, wraps) in &st[..m] {
-                                let r = cell_start[cell] as usize..cell_start[cell + 1] as usize;
-                                match fwd.last_mut() {
-                                    Some((last, w)) if last.end == r.start => {
-                                        last.end = r.end;
-                                        *w |= wraps;
-                                    }
-                                    _ => fwd.push((r, wraps)),
+                            let mut add = |r: std::ops::Range<usize>, wraps: bool| match fwd
+                                .last_mut()
+                            {
+                                Some((last, w)) if last.end == r.start => {
+                                    last.end = r.end;
+                                    *w |= wraps;
+                                }
+                                _ => fwd.push((r, wraps)),
+                            };
+                            let cc = grid.coords(&pos[i]);
+                            if grid.inside(&cc) {
+                                // Away from the edges: the forward cells as a few runs of
+                                // consecutive cells, two loads each.
+                                for &(a, b) in &grid.forward_runs {
+                                    add(
+                                        cell_start[cell + a] as usize..cell_start[cell + b] as usize,
+                                        false,
+                                    );
+                                }
+                            } else {
+                                let m = grid.forward_stencil(&cc, &mut st);
+                                for &(cell, wraps) in &st[..m] {
+                                    add(
+                                        cell_start[cell] as usize..cell_start[cell + 1] as usize,
+                                        wraps,
+                                    );
                                 }
                             }
                             fwd_total = fwd.iter().map(|r| r.0.len()).sum();
