@@ -485,22 +485,22 @@ impl<const D: usize> VerletList<D> {
                         if cell != fwd_cell {
                             fwd_cell = cell;
                             fwd.clear();
-                            let mut add = |r: std::ops::Range<usize>, wraps: bool| match fwd
-                                .last_mut()
-                            {
-                                Some((last, w)) if last.end == r.start => {
-                                    last.end = r.end;
-                                    *w |= wraps;
-                                }
-                                _ => fwd.push((r, wraps)),
-                            };
+                            let mut add =
+                                |r: std::ops::Range<usize>, wraps: bool| match fwd.last_mut() {
+                                    Some((last, w)) if last.end == r.start => {
+                                        last.end = r.end;
+                                        *w |= wraps;
+                                    }
+                                    _ => fwd.push((r, wraps)),
+                                };
                             let cc = grid.coords(&pos[i]);
                             if grid.inside(&cc) {
                                 // Away from the edges: the forward cells as a few runs of
                                 // consecutive cells, two loads each.
                                 for &(a, b) in &grid.forward_runs {
                                     add(
-                                        cell_start[cell + a] as usize..cell_start[cell + b] as usize,
+                                        cell_start[cell + a] as usize
+                                            ..cell_start[cell + b] as usize,
                                         false,
                                     );
                                 }

@@ -142,12 +142,16 @@ mod tests {
         let coords: Vec<usize> = (0..d).map(|k| c / nc.pow(k) % nc).collect();
         let mut out = Vec::new();
         for code in 0..3usize.pow(d) {
-            let off: Vec<i64> = (0..d).map(|k| (code / 3usize.pow(k) % 3) as i64 - 1).collect();
+            let off: Vec<i64> = (0..d)
+                .map(|k| (code / 3usize.pow(k) % 3) as i64 - 1)
+                .collect();
             if off.iter().rev().find(|&&o| o != 0).is_some_and(|&o| o < 0) {
                 continue;
             }
             let cell = (0..d as usize)
-                .map(|k| (coords[k] as i64 + off[k]).rem_euclid(nc as i64) as usize * nc.pow(k as u32))
+                .map(|k| {
+                    (coords[k] as i64 + off[k]).rem_euclid(nc as i64) as usize * nc.pow(k as u32)
+                })
                 .sum();
             out.push(cell);
         }
