@@ -90,10 +90,9 @@ struct Grid<const D: usize> {
     nc: usize,
     inv_width: f64,
     forward: Vec<[isize; D]>,
-    /// Index offset of each forward cell from a cell away from the box edges (all positive:
-    /// the last non-zero component of a forward offset is +1).
-    forward_delta: Vec<usize>,
-    /// The same as runs of consecutive cell indices [a, b): 2 in d = 2, 5 in d = 3.
+    /// The forward cells of a cell away from the box edges, as index offsets from it in runs
+    /// of consecutive cells [a, b): 2 runs in d = 2, 5 in d = 3 (all positive: the last
+    /// non-zero component of a forward offset is +1).
     forward_runs: Vec<(usize, usize)>,
 }
 
@@ -113,12 +112,9 @@ impl<const D: usize> Grid<D> {
             .filter(|o| o.iter().rev().find(|&&x| x != 0).is_some_and(|&x| x > 0))
             .collect();
         let width = bx.side() / nc as f64;
-        let forward_delta = forward
-            .iter()
-            .map(|o| (0..D).rev().fold(0isize, |a, k| a * nc as isize + o[k]) as usize)
-            .collect::<Vec<usize>>();
         let mut forward_runs: Vec<(usize, usize)> = Vec::new();
-        for &c in &forward_delta {
+        for o in &forward {
+            let c = (0..D).rev().fold(0isize, |a, k| a * nc as isize + o[k]) as usize;
             match forward_runs.last_mut() {
                 Some(r) if r.1 == c => r.1 = c + 1,
                 _ => forward_runs.push((c, c + 1)),
@@ -128,7 +124,6 @@ impl<const D: usize> Grid<D> {
             nc,
             inv_width: 1.0 / width,
             forward,
-            forward_delta,
             forward_runs,
         }
     }
@@ -167,7 +162,8 @@ impl<const D: usize> Grid<D> {
         (self.cell_starts(keys), stable_order(keys, self.cells()))
     }
 
-    /// Whether the forward cells of c are reached without crossing the box edge.
+    /// Whether the forward cells of c are reached without crossing the box edge (then they
+    /// are [`Self::forward_runs`] from c).
     #[inline]
     fn inside(&self, c: &[usize; D]) -> bool {
         (0..D).all(|k| c[k] + 1 < self.nc && (k + 1 == D || c[k] >= 1))
@@ -177,17 +173,9 @@ impl<const D: usize> Grid<D> {
     /// +1), in a fixed order, written into `out` with whether reaching them crosses the box
     /// edge; returns how many. With at least 3 cells per side every unordered pair of adjacent
     /// cells appears exactly once. Wraps with compares: an integer modulo here would cost more
-    /// than the distance checks.
+    /// than the distance checks. For cells at the edges; the others take [`Self::forward_runs`].
     #[inline]
     fn forward_stencil(&self, c: &[usize; D], out: &mut [(usize, bool); 13]) -> usize {
-        // Most cells are away from the edges: one add per forward cell.
-        if self.inside(c) {
-            let cell = self.index(c);
-            for (slot, &delta) in out.iter_mut().zip(&self.forward_delta) {
-                *slot = (cell + delta, false);
-            }
-            return self.forward.len();
-        }
         for (slot, o) in out.iter_mut().zip(&self.forward) {
             let mut cc = [0; D];
             let mut wraps = false;
