@@ -18,7 +18,9 @@ pub struct BenchArgs {
     /// Small sizes only (a smoke run, not a measurement).
     #[arg(long)]
     pub quick: bool,
-    /// Protocols to run: `peer`, `late`, `record` (recording overhead at N = 2^18, d = 2).
+    /// Protocols to run: `peer`, `late`, `record` (recording overhead at N = 2^18, d = 2),
+    /// `aging` (Euler against RKC from a uniform start to `--t-end`; not in the default set,
+    /// it takes about 20 minutes).
     #[arg(long, value_delimiter = ',', default_value = "peer,late,record")]
     pub protocol: Vec<String>,
     /// Thread counts to measure.
@@ -37,6 +39,9 @@ pub struct BenchArgs {
     pub warm: usize,
     #[arg(long, default_value_t = 500)]
     pub steps: usize,
+    /// `aging`: the end time (default 10^4).
+    #[arg(long)]
+    pub t_end: Option<f64>,
 }
 
 #[derive(Serialize, Debug, Clone)]
@@ -272,9 +277,13 @@ pub fn main(args: &BenchArgs) -> Result<()> {
     }
     for protocol in &args.protocol {
         anyhow::ensure!(
-            matches!(protocol.as_str(), "peer" | "late" | "record"),
-            "unknown protocol `{protocol}`: allowed are `peer`, `late`, `record`"
+            matches!(protocol.as_str(), "peer" | "late" | "record" | "aging"),
+            "unknown protocol `{protocol}`: allowed are `peer`, `late`, `record`, `aging`"
         );
+        if protocol == "aging" {
+            crate::bench_aging::main(args)?;
+            continue;
+        }
         if protocol == "record" {
             let n = if args.quick {
                 1 << 12

@@ -4,6 +4,7 @@ pub mod alloc;
 pub mod analyze;
 pub mod analyze_bench;
 pub mod bench;
+pub mod bench_aging;
 pub mod pipeline;
 pub mod progress;
 pub mod recording;

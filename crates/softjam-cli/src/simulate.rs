@@ -9,7 +9,7 @@ use softjam_sim::config::Cap;
 use softjam_sim::init::{configuration, initial_system};
 use softjam_sim::run::Start;
 use softjam_sim::{
-    Diagnostics, InitKind, Observer, ObserverError, Plan, RunConfig, RunSummary, Schedule, System,
+    Diagnostics, ErrorNorm, InitKind, IntegratorKind, Observer, ObserverError, Plan, RunConfig, RunSummary, Schedule, System,
 };
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -60,6 +60,15 @@ pub struct Overrides {
     /// Worker threads (0 = all cores).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// `euler` (Δt = a / v_max, capped, or a fixed `--dt`) or `rkc` (stabilized, error-controlled).
+    #[arg(long)]
+    pub integrator: Option<String>,
+    /// RKC tolerance on each step's local displacement error, in units of R_s.
+    #[arg(long)]
+    pub tol: Option<f64>,
+    /// RKC error norm over particles: `rms` or `max`.
+    #[arg(long)]
+    pub error_norm: Option<String>,
 }
 
 impl Overrides {
@@ -93,6 +102,23 @@ impl Overrides {
         if let Some(b) = self.box_side {
             c.init.box_side = Some(b);
         }
+        if let Some(i) = &self.integrator {
+            c.integrator = match i.as_str() {
+                "euler" => IntegratorKind::Euler,
+                "rkc" => IntegratorKind::Rkc,
+                other => anyhow::bail!("invalid `--integrator` = {other}: `euler` or `rkc`"),
+            };
+        }
+        if let Some(t) = self.tol {
+            c.rkc.tol = t;
+        }
+        if let Some(m) = &self.error_norm {
+            c.rkc.norm = match m.as_str() {
+                "rms" => ErrorNorm::Rms,
+                "max" => ErrorNorm::Max,
+                other => anyhow::bail!("invalid `--error-norm` = {other}: `rms` or `max`"),
+            };
+        }
         Ok(c.validate()?)
     }
 }
@@ -119,7 +145,8 @@ impl<W: Write> CsvDiagnostics<W> {
     pub fn new(w: W) -> Result<Self> {
         let mut out = csv::Writer::from_writer(w);
         out.write_record([
-            "step", "t", "dt", "V", "v_rms", "v_max", "dV_dt", "z", "rebuilds",
+            "step", "t", "dt", "V", "v_rms", "v_max", "dV_dt", "z", "rebuilds", "stages",
+            "rejected", "error", "rho",
         ])?;
         Ok(Self { out })
     }
@@ -142,6 +169,10 @@ impl<const D: usize, W: Write> Observer<D> for CsvDiagnostics<W> {
             format!("{:e}", d.dv_dt),
             format!("{:e}", d.z),
             d.rebuilds.to_string(),
+            d.stages.to_string(),
+            d.rejected.to_string(),
+            format!("{:e}", d.error),
+            format!("{:e}", d.rho),
         ])?;
         Ok(())
     }
@@ -153,6 +184,9 @@ pub struct Outcome {
     pub wall_s: f64,
     /// Steps taken in this process (a resumed run counts from its checkpoint).
     pub steps_run: u64,
+    /// Force evaluations in this process (one per Euler step; s per s-stage RKC step, and
+    /// those of rejected attempts).
+    pub evaluations: u64,
 }
 
 impl Outcome {
@@ -253,6 +287,7 @@ fn drive<const D: usize>(
         None => None,
     };
     let t0 = Instant::now();
+    let evaluations0 = sys.evaluations();
     let summary = {
         let mut obs: Vec<&mut dyn Observer<D>> = Vec::new();
         if let Some(r) = recorder.as_mut() {
@@ -288,6 +323,7 @@ fn drive<const D: usize>(
         n: sys.len(),
         wall_s,
         steps_run: summary.steps - start.step,
+        evaluations: sys.evaluations() - evaluations0,
     })
 }
 

@@ -21,6 +21,9 @@ pub struct ForceSums {
     pub force2_max: f64,
     /// Number of ordered overlapping pairs (twice the number of contacts).
     pub contacts: u64,
+    /// max_i |F_i − F_i′|², F_i′ the force this pass overwrote (the previous evaluation's,
+    /// in the same internal order): the stepper's error estimate, for nothing extra.
+    pub change2_max: f64,
 }
 
 /// Scratch of the force pass, kept between steps so the step loop does not allocate: the
@@ -34,6 +37,9 @@ pub struct PairScratch<const D: usize> {
     /// particles ([`crate::tiles::Tiles`]), but not disjoint slices, so the writes go through relaxed atomics
     /// (plain loads and stores on x86-64; no read-modify-write instruction). Zero between passes.
     acc: Vec<[AtomicU64; D]>,
+    /// Σ_j 4/D_ij² over the contacts of each particle, as f64 bits, for a pass that asks for
+    /// the stiffness bound ([`pair_terms_with_stiffness`]); empty otherwise, zero between passes.
+    stiff: Vec<AtomicU64>,
     inv_d: Vec<f64>,
     /// Per block of pairs, tile after tile: bit a set when a pair of the block may need the
     /// minimum image in component a (see [`image_masks`]).
@@ -51,6 +57,7 @@ impl<const D: usize> Clone for PairScratch<D> {
     fn clone(&self) -> Self {
         Self {
             acc: zeros(self.acc.len()),
+            stiff: (0..self.stiff.len()).map(|_| AtomicU64::new(0)).collect(),
             inv_d: self.inv_d.clone(),
             image: self.image.clone(),
             image_at: self.image_at.clone(),
@@ -70,6 +77,7 @@ fn zeros<const D: usize>(n: usize) -> Vec<[AtomicU64; D]> {
 impl<const D: usize> PairScratch<D> {
     pub fn bytes(&self) -> usize {
         self.acc.capacity() * 8 * D
+            + self.stiff.capacity() * 8
             + self.inv_d.capacity() * 8
             + self.image.capacity()
             + self.image_at.capacity() * 4
@@ -117,27 +125,102 @@ pub fn force_pass<const D: usize, P: PairPotential>(
 ) -> ForceSums {
     let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
     let acc = &scratch.acc;
-    let particle_sums: Vec<(f64, f64, Moved)> = forces
+    let particle_sums: Vec<ParticleSums> = forces
         .par_chunks_mut(CHUNK)
         .zip(acc.par_chunks(CHUNK))
         .map(|(out, acc)| {
-            take_forces(acc, out);
+            let change2 = take_forces(acc, out);
             let (f2sum, f2max) = force_sums(out);
-            (f2sum, f2max, Moved::default())
+            (f2sum, f2max, change2, Moved::default())
         })
         .collect();
     combine(&pair_sums, &particle_sums)
 }
 
-/// The summed forces out of `acc` into `out`, leaving `acc` zero for the next pass.
-#[inline(always)]
-fn take_forces<const D: usize>(acc: &[[AtomicU64; D]], out: &mut [Vector<D>]) {
-    for (o, a) in out.iter_mut().zip(acc) {
-        for c in 0..D {
-            o[c] = f64::from_bits(a[c].load(Relaxed));
-            a[c].store(0, Relaxed);
-        }
+/// Per chunk: Σ |F_i|², max |F_i|², max |ΔF_i|², the displacements.
+pub type ParticleSums = (f64, f64, f64, Moved);
+
+/// Per tile in phase order: (Σ V_ij, contacts), from [`pair_terms`].
+pub struct PairTotals(Vec<(f64, u64)>);
+
+/// The first half of a force pass, for a caller that fuses its own sweep over the particles
+/// into the second half: the pair terms summed into `scratch`, to be taken out chunk by chunk
+/// ([`take_chunk`]) and the sums formed with [`finish_sums`]. Together they do what
+/// [`force_pass`] does, bit for bit.
+pub fn pair_terms<const D: usize, P: PairPotential>(
+    pot: &P,
+    pos: &[Vector<D>],
+    radii: &[f64],
+    list: &VerletList<D>,
+    bx: &PeriodicBox<D>,
+    scratch: &mut PairScratch<D>,
+) -> PairTotals {
+    PairTotals(pair_pass(pot, pos, radii, list, bx, scratch))
+}
+
+/// [`pair_terms`], and in the same pass per particle Σ_j 4/D_ij² over its contacts, to be
+/// taken out with [`take_stiffness`]: the bound ρ(H) ≤ max_i Σ_j 4/D_ij² of
+/// [`crate::stiffness`], for the cost of a few adds per contact. The sums have the force
+/// pass's fixed order, so the bound is the same for any number of threads.
+pub fn pair_terms_with_stiffness<const D: usize, P: PairPotential>(
+    pot: &P,
+    pos: &[Vector<D>],
+    radii: &[f64],
+    list: &VerletList<D>,
+    bx: &PeriodicBox<D>,
+    scratch: &mut PairScratch<D>,
+) -> PairTotals {
+    PairTotals(pair_pass_with::<D, P, true>(
+        pot, pos, radii, list, bx, scratch,
+    ))
+}
+
+/// The largest per-particle stiffness sum of chunk `c` after [`pair_terms_with_stiffness`],
+/// leaving those entries zero.
+pub fn take_stiffness<const D: usize>(scratch: &PairScratch<D>, c: usize, len: usize) -> f64 {
+    let mut max = 0.0f64;
+    for s in &scratch.stiff[c * CHUNK..c * CHUNK + len] {
+        max = crate::max(max, f64::from_bits(s.load(Relaxed)));
+        s.store(0, Relaxed);
     }
+    max
+}
+
+/// Chunk `c`'s forces (particles c·CHUNK onwards) out of `scratch` into `out`, leaving those
+/// zero; returns the chunk's sums (with no displacements).
+pub fn take_chunk<const D: usize>(
+    scratch: &PairScratch<D>,
+    c: usize,
+    out: &mut [Vector<D>],
+) -> ParticleSums {
+    let acc = &scratch.acc[c * CHUNK..c * CHUNK + out.len()];
+    let change2 = take_forces(acc, out);
+    let (f2sum, f2max) = force_sums(out);
+    (f2sum, f2max, change2, Moved::default())
+}
+
+/// The system sums of a pass from its pair totals and its chunks' sums in chunk order.
+pub fn finish_sums(pair: &PairTotals, chunks: &[ParticleSums]) -> ForceSums {
+    combine(&pair.0, chunks)
+}
+
+/// The summed forces out of `acc` into `out`, leaving `acc` zero for the next pass; returns
+/// max |new − old|² over the chunk.
+#[inline(always)]
+fn take_forces<const D: usize>(acc: &[[AtomicU64; D]], out: &mut [Vector<D>]) -> f64 {
+    let mut change2 = 0.0f64;
+    for (o, a) in out.iter_mut().zip(acc) {
+        let mut d2 = 0.0;
+        for c in 0..D {
+            let f = f64::from_bits(a[c].load(Relaxed));
+            a[c].store(0, Relaxed);
+            let d = f - o[c];
+            d2 += d * d;
+            o[c] = f;
+        }
+        change2 = crate::max(change2, d2);
+    }
+    change2
 }
 
 /// What [`force_pass_and_move`] needs to move the particles.
@@ -167,14 +250,14 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
     let acc = &scratch.acc;
     let dt = mv.dt;
-    let particle_sums: Vec<(f64, f64, Moved)> = forces
+    let particle_sums: Vec<ParticleSums> = forces
         .par_chunks_mut(CHUNK)
         .zip(acc.par_chunks(CHUNK))
         .zip(pos.par_chunks_mut(CHUNK))
         .zip(mv.images.par_chunks_mut(CHUNK))
         .zip(mv.build_positions.par_chunks(CHUNK))
         .map(|((((out, acc), xs), ims), xb)| {
-            take_forces(acc, out);
+            let change2 = take_forces(acc, out);
             let (f2sum, f2max) = force_sums(out);
             let mut m = Moved::default();
             for (((x, im), f), b) in xs.iter_mut().zip(ims.iter_mut()).zip(out.iter()).zip(xb) {
@@ -184,12 +267,12 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
                 }
                 m.push(euler_move(bx, x, im, &step, b));
             }
-            (f2sum, f2max, m)
+            (f2sum, f2max, change2, m)
         })
         .collect();
     let moved = particle_sums
         .iter()
-        .fold(Moved::default(), |a, p| a.merge(p.2));
+        .fold(Moved::default(), |a, p| a.merge(p.3));
     (combine(&pair_sums, &particle_sums), moved)
 }
 
@@ -266,15 +349,16 @@ fn force_sums<const D: usize>(forces: &[Vector<D>]) -> (f64, f64) {
 }
 
 /// The system sums from the per-chunk pair and particle sums, added in chunk order.
-fn combine(pair_sums: &[(f64, u64)], particle_sums: &[(f64, f64, Moved)]) -> ForceSums {
+fn combine(pair_sums: &[(f64, u64)], particle_sums: &[ParticleSums]) -> ForceSums {
     let mut s = ForceSums::default();
     for &(e, c) in pair_sums {
         s.energy += e;
         s.contacts += 2 * c;
     }
-    for &(f2, m, _) in particle_sums {
+    for &(f2, m, c, _) in particle_sums {
         s.force2 += f2;
         s.force2_max = s.force2_max.max(m);
+        s.change2_max = s.change2_max.max(c);
     }
     s
 }
@@ -289,10 +373,26 @@ fn pair_pass<const D: usize, P: PairPotential>(
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
 ) -> Vec<(f64, u64)> {
+    pair_pass_with::<D, P, false>(pot, pos, radii, list, bx, scratch)
+}
+
+/// The pair pass; with `STIFF` each contact also adds 4/D_ij² to both particles' entries of
+/// `scratch.stiff` (a contact is a pair with a positive force term, r < D_ij).
+fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
+    pot: &P,
+    pos: &[Vector<D>],
+    radii: &[f64],
+    list: &VerletList<D>,
+    bx: &PeriodicBox<D>,
+    scratch: &mut PairScratch<D>,
+) -> Vec<(f64, u64)> {
     let n = pos.len();
     let radii = &radii[..n];
     if scratch.acc.len() != n {
         scratch.acc = zeros(n);
+    }
+    if STIFF && scratch.stiff.len() != n {
+        scratch.stiff = (0..n).into_par_iter().map(|_| AtomicU64::new(0)).collect();
     }
     if scratch.derived_from != Some(list.generation()) {
         fill_inverse_diameters(radii, list, &mut scratch.inv_d);
@@ -303,6 +403,7 @@ fn pair_pass<const D: usize, P: PairPotential>(
     let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
     let inv_d = &scratch.inv_d;
     let (acc, image, image_at) = (&scratch.acc[..n], &scratch.image, &scratch.image_at);
+    let stiff = &scratch.stiff;
     let mut sums = Vec::with_capacity(tiles.count());
     for p in (0..PHASES).filter(|&p| !tiles.phase(p).is_empty()) {
         let phase: Vec<(f64, u64)> = tiles
@@ -325,8 +426,11 @@ fn pair_pass<const D: usize, P: PairPotential>(
                         1 => v.fill::<1>(bx, pos, ends),
                         _ => v.fill::<ALL>(bx, pos, ends),
                     }
-                    pot.batch(&mut r2[..len], &inv_d[block], &mut lanes);
+                    pot.batch(&mut r2[..len], &inv_d[block.clone()], &mut lanes);
                     scatter(acc, ends, &d[..len], &r2[..len]);
+                    if STIFF {
+                        scatter_stiffness(stiff, ends, &r2[..len], &inv_d[block]);
+                    }
                 }
                 lanes.total()
             })
@@ -350,6 +454,25 @@ fn scatter<const D: usize>(
             let q = d[c] * t;
             fi[c].store((f64::from_bits(fi[c].load(Relaxed)) + q).to_bits(), Relaxed);
             fj[c].store((f64::from_bits(fj[c].load(Relaxed)) - q).to_bits(), Relaxed);
+        }
+    }
+}
+
+/// k_i += 4/D² and k_j += 4/D² for each pair of a block in contact (force term > 0).
+#[inline(always)]
+fn scatter_stiffness(
+    stiff: &[AtomicU64],
+    (firsts, seconds): (&[u32], &[u32]),
+    terms: &[f64],
+    inv_d: &[f64],
+) {
+    for (((&i, &j), &t), &inv) in firsts.iter().zip(seconds).zip(terms).zip(inv_d) {
+        if t > 0.0 {
+            let k = 4.0 * inv * inv;
+            for p in [i, j] {
+                let s = &stiff[p as usize];
+                s.store((f64::from_bits(s.load(Relaxed)) + k).to_bits(), Relaxed);
+            }
         }
     }
 }

@@ -9,6 +9,7 @@ pub mod pbc;
 pub mod potential;
 pub mod record_types;
 pub mod rng;
+pub mod stiffness;
 pub mod tiles;
 
 pub use frame::Frame;
@@ -16,7 +17,9 @@ pub use geometry::{box_length, species_radii, R_LARGE, R_SMALL};
 pub use neighbour::{NeighbourError, VerletList};
 pub use pbc::PeriodicBox;
 pub use potential::{Harmonic, PairPotential};
-pub use record_types::{Checkpoint, Diagnostics, Observer, ObserverError, TracerSample};
+pub use record_types::{
+    Checkpoint, Diagnostics, Observer, ObserverError, StepState, TracerSample,
+};
 
 use rayon::iter::ParallelExtend;
 

@@ -20,6 +20,44 @@ pub struct Diagnostics {
     pub z: f64,
     /// Neighbour-list builds so far.
     pub rebuilds: u64,
+    /// The step that arrived at this row: its force evaluations (1 for Euler, s for an s-stage
+    /// RKC step; 0 on a run's first row), the attempts rejected since the previous row, and its
+    /// local error estimate (max over particles of the displacement error, in units of R_s;
+    /// NaN where unknown).
+    pub stages: u32,
+    pub rejected: u64,
+    pub error: f64,
+    /// The bound on ρ(H) the stabilized integrator used from this row (NaN for Euler).
+    pub rho: f64,
+}
+
+/// What an integrator carries from one step to the next beyond the particles: the proposed
+/// step and the controller's memory, and what the next diagnostics row reports of the step
+/// that arrived. Checkpointed, so a resumed run continues bit for bit.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepState {
+    /// The step the controller proposes next (0 before the first step, and for Euler).
+    pub h: f64,
+    /// The last accepted step and its error in units of the tolerance (0 when none yet).
+    pub h_prev: f64,
+    pub err_prev: f64,
+    /// Of the step that arrived: force evaluations, rejected attempts, error estimate.
+    pub stages: u32,
+    pub rejected: u64,
+    pub error: f64,
+}
+
+impl Default for StepState {
+    fn default() -> Self {
+        Self {
+            h: 0.0,
+            h_prev: 0.0,
+            err_prev: 0.0,
+            stages: 0,
+            rejected: 0,
+            error: f64::NAN,
+        }
+    }
 }
 
 /// The complete state needed to resume a run bit for bit. Arrays are in the simulator's
@@ -39,6 +77,10 @@ pub struct Checkpoint<const D: usize> {
     pub builds: u64,
     /// The previous diagnostics row's (t, V), for dV/dt on the first resumed row.
     pub previous: Option<(f64, f64)>,
+    /// The forces held at the top of the step (Euler: the previous step's, whose change gives
+    /// the error estimate; RKC: those of this configuration). Empty in older recordings.
+    pub forces: Vec<Vector<D>>,
+    pub step_state: StepState,
 }
 
 /// The tracer particles and every particle within `radius` of one of them at one step, in

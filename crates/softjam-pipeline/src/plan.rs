@@ -45,6 +45,41 @@ pub struct Sweep {
     pub n: Vec<u64>,
     pub seed: Vec<u64>,
     pub a: Vec<f64>,
+    /// Integrator settings to compare (`[[sweep.variant]]`), outermost in the product.
+    pub variant: Vec<Variant>,
+}
+
+/// One integrator setting of a sweep: the run keys it sets, under a label of its own
+/// (`variant=<label>` in the run labels).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Variant {
+    pub label: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integrator: Option<softjam_sim::IntegratorKind>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub a: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tol: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub norm: Option<softjam_sim::ErrorNorm>,
+}
+
+impl Variant {
+    fn apply(&self, c: &mut RunConfig) {
+        if let Some(i) = self.integrator {
+            c.integrator = i;
+        }
+        if let Some(a) = self.a {
+            c.a = a;
+        }
+        if let Some(t) = self.tol {
+            c.rkc.tol = t;
+        }
+        if let Some(n) = self.norm {
+            c.rkc.norm = n;
+        }
+    }
 }
 
 pub const ANALYSES: [&str; 7] = [
@@ -228,6 +263,28 @@ impl Pipeline {
             ));
         }
         let mut configs = vec![(String::new(), self.run.clone())];
+        if !self.sweep.variant.is_empty() {
+            let mut seen = std::collections::BTreeSet::new();
+            for v in &self.sweep.variant {
+                if v.label.is_empty() || v.label.contains([',', '=']) || !seen.insert(&v.label) {
+                    return Err(invalid(
+                        "sweep.variant.label",
+                        &v.label,
+                        "a non-empty label without `,` or `=`, different for each variant",
+                    ));
+                }
+            }
+            configs = self
+                .sweep
+                .variant
+                .iter()
+                .map(|v| {
+                    let mut c = self.run.clone();
+                    v.apply(&mut c);
+                    (format!("variant={}", v.label), c)
+                })
+                .collect();
+        }
         macro_rules! expand {
             ($field:ident) => {
                 if !self.sweep.$field.is_empty() {
@@ -430,6 +487,31 @@ mod tests {
         assert_eq!(p.runs[0].key, a2.runs[0].key);
         assert_ne!(p.analyses[0].key, a2.analyses[0].key);
         assert_ne!(p.figures[0].key, a2.figures[0].key);
+    }
+
+    #[test]
+    fn variants_set_their_keys_and_label_their_runs() {
+        let text = P.replace(
+            "seed = [1, 2]\n",
+            "seed = [1, 2]\n[[sweep.variant]]\nlabel = \"euler\"\na = 0.005\n[[sweep.variant]]\nlabel = \"rkc\"\nintegrator = \"rkc\"\ntol = 1e-4\n",
+        );
+        let p = Pipeline::from_toml(&text)
+            .expect("parses")
+            .plan()
+            .expect("valid");
+        assert_eq!(p.runs.len(), 8);
+        assert_eq!(p.runs[0].label, "variant=euler,phi=0.85,seed=1");
+        assert_eq!(p.runs[0].config.a, 0.005);
+        let r = &p.runs[4];
+        assert_eq!(r.label, "variant=rkc,phi=0.85,seed=1");
+        assert_eq!(r.config.integrator, softjam_sim::IntegratorKind::Rkc);
+        assert_eq!(r.config.rkc.tol, 1e-4);
+        let dup = text.replace("label = \"rkc\"", "label = \"euler\"");
+        let e = Pipeline::from_toml(&dup)
+            .expect("parses")
+            .plan()
+            .expect_err("duplicate label");
+        assert!(e.to_string().contains("sweep.variant.label"), "{e}");
     }
 
     #[test]

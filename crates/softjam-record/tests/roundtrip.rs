@@ -56,6 +56,10 @@ fn diag(k: u64) -> Diagnostics {
         dv_dt: -0.01,
         z: 4.0,
         rebuilds: k / 3,
+        stages: 3,
+        rejected: k % 2,
+        error: 1e-3 / (1.0 + k as f64),
+        rho: 7.5,
     }
 }
 
@@ -172,6 +176,15 @@ fn checkpoints_round_trip() {
         build_positions: vec![[1.1, 2.0], [3.0, 4.0], [5.0, 6.1], [7.0, 8.0]],
         builds: 17,
         previous: Some((4.4, 0.25)),
+        forces: vec![[0.1, -0.2], [0.0, 0.0], [3e-9, 1.0], [-1.0, 2.5]],
+        step_state: softjam_core::StepState {
+            h: 2.5,
+            h_prev: 1.25,
+            err_prev: 0.7,
+            stages: 12,
+            rejected: 1,
+            error: 3.5e-4,
+        },
     };
     r.checkpoint(&cp).expect("checkpoint");
     r.finish().expect("finish");

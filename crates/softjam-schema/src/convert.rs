@@ -41,6 +41,10 @@ pub fn diagnostics_to_wire(d: &softjam_core::Diagnostics) -> wire::Diagnostics {
         dv_dt: d.dv_dt,
         z: d.z,
         rebuilds: d.rebuilds,
+        stages: d.stages,
+        rejected: d.rejected,
+        error: (!d.error.is_nan()).then_some(d.error),
+        rho: (!d.rho.is_nan()).then_some(d.rho),
     }
 }
 
@@ -55,6 +59,10 @@ pub fn diagnostics_from_wire(w: &wire::Diagnostics) -> softjam_core::Diagnostics
         dv_dt: w.dv_dt,
         z: w.z,
         rebuilds: w.rebuilds,
+        stages: w.stages,
+        rejected: w.rejected,
+        error: w.error.unwrap_or(f64::NAN),
+        rho: w.rho.unwrap_or(f64::NAN),
     }
 }
 
@@ -134,6 +142,13 @@ pub fn checkpoint_to_wire<const D: usize>(c: &softjam_core::Checkpoint<D>) -> wi
         has_previous: c.previous.is_some(),
         previous_t: c.previous.map_or(0.0, |p| p.0),
         previous_energy: c.previous.map_or(0.0, |p| p.1),
+        forces: flatten(&c.forces),
+        step_h: c.step_state.h,
+        step_h_prev: c.step_state.h_prev,
+        step_err_prev: c.step_state.err_prev,
+        step_stages: c.step_state.stages,
+        step_rejected: c.step_state.rejected,
+        step_error: (!c.step_state.error.is_nan()).then_some(c.step_state.error),
     }
 }
 
@@ -167,6 +182,19 @@ pub fn checkpoint_from_wire<const D: usize>(
         build_positions: unflatten("checkpoint build positions", &w.build_positions, n)?,
         builds: w.builds,
         previous: w.has_previous.then_some((w.previous_t, w.previous_energy)),
+        forces: if w.forces.is_empty() {
+            Vec::new()
+        } else {
+            unflatten("checkpoint forces", &w.forces, n)?
+        },
+        step_state: softjam_core::StepState {
+            h: w.step_h,
+            h_prev: w.step_h_prev,
+            err_prev: w.step_err_prev,
+            stages: w.step_stages,
+            rejected: w.step_rejected,
+            error: w.step_error.unwrap_or(f64::NAN),
+        },
     })
 }
 

@@ -137,6 +137,63 @@ pub struct Window {
     pub every: f64,
 }
 
+/// Which integrator moves the particles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum IntegratorKind {
+    /// Explicit Euler: Δt = min(a / v_max, dt_max), or a fixed `dt`.
+    Euler,
+    /// Second-order Runge–Kutta–Chebyshev with an embedded error estimate (`[rkc]`).
+    Rkc,
+}
+
+/// How the RKC error estimate of a step is reduced over particles.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ErrorNorm {
+    /// The root mean square over particles of |error_i|.
+    Rms,
+    /// The largest |error_i|.
+    Max,
+}
+
+impl std::fmt::Display for ErrorNorm {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            ErrorNorm::Rms => "rms",
+            ErrorNorm::Max => "max",
+        })
+    }
+}
+
+/// Default RKC tolerance on the local displacement error per step, in units of R_s.
+pub const DEFAULT_RKC_TOL: f64 = 1e-3;
+
+/// `[rkc]`: the stabilized integrator's parameters (used when `integrator = "rkc"`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RkcConfig {
+    /// Tolerance on the local error of a step's displacements, in units of R_s.
+    pub tol: f64,
+    /// How the per-particle errors are reduced: `rms` or `max`.
+    pub norm: ErrorNorm,
+    /// Most stages a step may take; a step that would need more is shortened to fit.
+    pub max_stages: u32,
+    /// The first step tried (later ones come from the controller).
+    pub h0: f64,
+}
+
+impl Default for RkcConfig {
+    fn default() -> Self {
+        Self {
+            tol: DEFAULT_RKC_TOL,
+            norm: ErrorNorm::Rms,
+            max_stages: 500,
+            h0: 1e-3,
+        }
+    }
+}
+
 /// `[record.tracers]`: the tracer stream for intermittency (D² and dV_i/dt of a few particles
 /// at every sampled step).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -227,6 +284,9 @@ pub struct RunConfig {
     pub a: f64,
     /// A fixed Δt instead of the adaptive rule (for comparisons with other codes).
     pub dt: Option<f64>,
+    /// `euler` (default) or `rkc`.
+    pub integrator: IntegratorKind,
+    pub rkc: RkcConfig,
     pub dt_max: Cap,
     pub t_end: f64,
     /// Stop after this many steps even before t_end.
@@ -249,6 +309,8 @@ impl Default for RunConfig {
             seed: 1,
             a: 0.02,
             dt: None,
+            integrator: IntegratorKind::Euler,
+            rkc: RkcConfig::default(),
             dt_max: Cap::Value(DEFAULT_DT_MAX),
             t_end: 100.0,
             steps: None,
@@ -272,13 +334,25 @@ pub enum TimeStep {
     Fixed(f64),
 }
 
+/// The stabilized integrator's validated parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rkc {
+    pub tol: f64,
+    pub norm: ErrorNorm,
+    pub max_stages: u32,
+    pub h0: f64,
+}
+
 /// A validated run: every field is within its allowed range.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Plan {
     pub config: RunConfig,
     pub dim: usize,
     pub n: usize,
+    /// Euler's step rule (unused when `rkc` is set).
     pub time_step: TimeStep,
+    /// The stabilized integrator, when `integrator = "rkc"`.
+    pub rkc: Option<Rkc>,
 }
 
 impl RunConfig {
@@ -344,6 +418,38 @@ impl RunConfig {
                     Cap::Word(CapWord::None) => None,
                 };
                 TimeStep::Adaptive { a: self.a, cap }
+            }
+        };
+        let k = &self.rkc;
+        if !(k.tol > 0.0 && k.tol <= 1.0) {
+            return Err(invalid("rkc.tol", k.tol, "must be in (0, 1] (units of R_s)"));
+        }
+        if !(2..=100_000).contains(&k.max_stages) {
+            return Err(invalid(
+                "rkc.max_stages",
+                k.max_stages,
+                "must be in [2, 100000]",
+            ));
+        }
+        if !(k.h0 > 0.0 && k.h0.is_finite()) {
+            return Err(invalid("rkc.h0", k.h0, "must be positive and finite"));
+        }
+        let rkc = match self.integrator {
+            IntegratorKind::Euler => None,
+            IntegratorKind::Rkc => {
+                if let Some(dt) = self.dt {
+                    return Err(invalid(
+                        "dt",
+                        dt,
+                        "integrator = \"rkc\" chooses its own steps: leave `dt` out, or use euler",
+                    ));
+                }
+                Some(Rkc {
+                    tol: k.tol,
+                    norm: k.norm,
+                    max_stages: k.max_stages,
+                    h0: k.h0,
+                })
             }
         };
         if !(self.t_end > 0.0 && self.t_end.is_finite()) {
@@ -504,6 +610,7 @@ impl RunConfig {
             dim,
             n,
             time_step,
+            rkc,
             config: self,
         })
     }
@@ -551,6 +658,21 @@ mod tests {
         bad(|c| c.t_end = 0.0, "t_end");
         bad(|c| c.version = 2, "version");
         bad(|c| c.dt_max = Cap::Value(-1.0), "dt_max");
+        bad(|c| c.rkc.tol = 0.0, "rkc.tol");
+        bad(|c| c.rkc.max_stages = 1, "rkc.max_stages");
+        bad(
+            |c| {
+                c.integrator = IntegratorKind::Rkc;
+                c.dt = Some(0.1);
+            },
+            "dt",
+        );
+        let c = RunConfig::from_toml("integrator = \"rkc\"\n[rkc]\ntol = 1e-4\nnorm = \"max\"")
+            .expect("rkc parses");
+        let p = c.validate().expect("valid");
+        assert_eq!(p.rkc.map(|r| (r.tol, r.norm)), Some((1e-4, ErrorNorm::Max)));
+        assert!(RunConfig::from_toml("integrator = \"rk4\"").is_err());
+        assert!(RunConfig::from_toml("[rkc]\ntoll = 1").is_err());
         assert_eq!(Cap::parse("none"), Ok(Cap::Word(CapWord::None)));
         let c = RunConfig::from_toml("dt_max = \"none\"").expect("none parses");
         assert_eq!(

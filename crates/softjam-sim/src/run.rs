@@ -1,9 +1,11 @@
-//! The run loop: force pass, diagnostics, frames, Δt, Euler update, repeat.
+//! The run loops: force pass, diagnostics, frames, the step, repeat. Euler here; the
+//! stabilized integrator's loop in [`crate::rkc_run`]. Both emit through [`Outputs`].
 
 use crate::config::{Plan, TimeStep};
 use crate::schedule::Schedule;
 use crate::system::System;
-use softjam_core::Checkpoint;
+use softjam_core::fields::ForceSums;
+use softjam_core::{Checkpoint, StepState};
 pub use softjam_core::{Diagnostics, Observer, ObserverError};
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -14,6 +16,15 @@ pub enum StopReason {
     /// v_max = 0: no particle overlaps, nothing can move again.
     AtRest,
     Interrupted,
+    /// The stabilized integrator could not meet its tolerance with any step that still moves t.
+    ToleranceNotMet,
+}
+
+impl StopReason {
+    /// Whether the run did what was asked (the others leave a recording to look into).
+    pub fn is_success(&self) -> bool {
+        !matches!(self, StopReason::ToleranceNotMet)
+    }
 }
 
 impl std::fmt::Display for StopReason {
@@ -23,6 +34,11 @@ impl std::fmt::Display for StopReason {
             StopReason::ReachedStepLimit => "reached the step limit",
             StopReason::AtRest => "v_max = 0: no particle overlaps, so nothing moves again",
             StopReason::Interrupted => "interrupted",
+            StopReason::ToleranceNotMet => {
+                "the RKC step could not meet rkc.tol: rejected attempts shrank it below \
+                 1e-12·max(t, 1); the recording ends at the last accepted step (a larger \
+                 rkc.tol, or euler, may get past this point)"
+            }
         })
     }
 }
@@ -50,6 +66,8 @@ pub struct Start {
     pub t: f64,
     /// (t, V) of the step before, for dV/dt on the first row.
     pub previous: Option<(f64, f64)>,
+    /// The integrator's state at the start.
+    pub state: StepState,
 }
 
 impl Start {
@@ -58,6 +76,7 @@ impl Start {
             step: c.step,
             t: c.t,
             previous: c.previous,
+            state: c.step_state,
         }
     }
 }
@@ -73,51 +92,141 @@ pub fn run<const D: usize>(
     stop: &AtomicBool,
     start: Start,
 ) -> Result<RunSummary, SimError> {
-    let c = &plan.config;
-    let n = sys.len() as f64;
-    let every = c.record.checkpoint_every_steps;
-    let diag_every = c.record.diagnostics_every.max(1);
-    let tracer_cfg = &c.record.tracers;
-    let tracers =
-        crate::system::choose_tracers(sys.len(), tracer_cfg.count as usize, tracer_cfg.seed);
-    let mut step = start.step;
-    let mut t = start.t;
-    let mut prev = start.previous;
-    loop {
-        let interrupted = stop.load(Ordering::Relaxed);
-        if interrupted || (every > 0 && step % every == 0 && step != start.step) {
-            let cp = sys.checkpoint(step, t, prev);
-            for o in observers.iter_mut() {
+    let out = Outputs::new(plan, sys.len(), observers, start.step);
+    match plan.rkc {
+        Some(k) => crate::rkc_run::run(plan, &k, sys, frames, out, stop, start),
+        None => run_euler(plan, sys, frames, out, stop, start),
+    }
+}
+
+/// The observers and what decides when each kind of message is due.
+pub(crate) struct Outputs<'a, 'o, const D: usize> {
+    observers: &'a mut [&'o mut dyn Observer<D>],
+    checkpoint_every: u64,
+    diag_every: u64,
+    start_step: u64,
+    tracer_cfg: crate::config::TracerConfig,
+    tracers: Vec<u32>,
+}
+
+impl<'a, 'o, const D: usize> Outputs<'a, 'o, D> {
+    pub(crate) fn new(
+        plan: &Plan,
+        n: usize,
+        observers: &'a mut [&'o mut dyn Observer<D>],
+        start_step: u64,
+    ) -> Self {
+        let r = &plan.config.record;
+        Self {
+            observers,
+            checkpoint_every: r.checkpoint_every_steps,
+            diag_every: r.diagnostics_every.max(1),
+            start_step,
+            tracers: crate::system::choose_tracers(n, r.tracers.count as usize, r.tracers.seed),
+            tracer_cfg: r.tracers.clone(),
+        }
+    }
+
+    /// A checkpoint at the top of `step` when one is scheduled or the run was interrupted.
+    pub(crate) fn checkpoint_if(
+        &mut self,
+        interrupted: bool,
+        step: u64,
+        make: impl FnOnce() -> Checkpoint<D>,
+    ) -> Result<(), SimError> {
+        let every = self.checkpoint_every;
+        if interrupted || (every > 0 && step % every == 0 && step != self.start_step) {
+            let cp = make();
+            for o in self.observers.iter_mut() {
                 o.checkpoint(&cp).map_err(SimError::Observer)?;
             }
         }
-        if interrupted {
-            let last = Diagnostics {
-                step,
-                t,
-                ..Diagnostics::default()
-            };
-            return Ok(RunSummary {
-                steps: step,
-                t,
-                reason: StopReason::Interrupted,
-                last,
-            });
+        Ok(())
+    }
+
+    pub(crate) fn tracers_due(&self, step: u64, t: f64) -> bool {
+        self.tracer_cfg.due(step, t)
+    }
+
+    /// The frame (when `frame`) and the tracer sample (when due) of the current configuration.
+    pub(crate) fn configuration(
+        &mut self,
+        sys: &System<D>,
+        step: u64,
+        t: f64,
+        frame: bool,
+    ) -> Result<(), SimError> {
+        if frame {
+            let f = std::sync::Arc::new(sys.frame(step, t));
+            for o in self.observers.iter_mut() {
+                o.frame(&f).map_err(SimError::Observer)?;
+            }
         }
-        // Land exactly on the next frame time and on t_end.
-        let target = frames.next_after(t).map_or(c.t_end, |f| f.min(c.t_end));
+        if self.tracer_cfg.due(step, t) {
+            let sample = sys.tracer_sample(&self.tracers, self.tracer_cfg.radius, step, t)?;
+            for o in self.observers.iter_mut() {
+                o.tracers(&sample).map_err(SimError::Observer)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Emits the row when it is due (every `diagnostics_every` steps, and the last one);
+    /// returns whether it was emitted.
+    pub(crate) fn diagnostics(&mut self, d: &Diagnostics, last: bool) -> Result<bool, SimError> {
+        if d.step % self.diag_every == 0 || last {
+            for o in self.observers.iter_mut() {
+                o.diagnostics(d).map_err(SimError::Observer)?;
+            }
+            return Ok(true);
+        }
+        Ok(false)
+    }
+}
+
+/// Explicit Euler: Δt = min(a / v_max, cap), shortened to land on frame times and t_end; or a
+/// fixed Δt, never shortened, with each frame taken at the first step at or after its time.
+fn run_euler<const D: usize>(
+    plan: &Plan,
+    sys: &mut System<D>,
+    frames: &Schedule,
+    mut out: Outputs<'_, '_, D>,
+    stop: &AtomicBool,
+    start: Start,
+) -> Result<RunSummary, SimError> {
+    let c = &plan.config;
+    let n = sys.len() as f64;
+    let mut step = start.step;
+    let mut t = start.t;
+    let mut prev = start.previous;
+    // Of the step that arrived here: its Δt (h_prev) and whether there was one (stages).
+    let mut arrived = start.state;
+    let fixed = match plan.time_step {
+        TimeStep::Fixed(dt) => Some(dt),
+        TimeStep::Adaptive { .. } => None,
+    };
+    // Fixed steps: t_k = k·Δt, and a time counts as reached within a billionth of a step.
+    let slack = fixed.map_or(0.0, |dt| 1e-9 * dt);
+    loop {
+        let interrupted = stop.load(Ordering::Relaxed);
+        out.checkpoint_if(interrupted, step, || sys.checkpoint(step, t, prev, arrived))?;
+        if interrupted {
+            return Ok(interrupted_summary(step, t));
+        }
+        let frame_due = match fixed {
+            Some(dt) => frames.any_in(t - dt + slack, t + slack),
+            None => frames.contains(t),
+        };
+        let ends = t >= c.t_end - slack || c.steps.is_some_and(|m| step >= m);
         // A fixed step with nothing to record from this configuration but diagnostics, and no
         // end in sight: forces and the move in one sweep (the same numbers as the two-pass
         // path below, which every other step takes).
-        if let TimeStep::Fixed(fixed) = plan.time_step {
-            let ends = t >= c.t_end || c.steps.is_some_and(|m| step >= m);
-            if !ends && !frames.contains(t) && !tracer_cfg.due(step, t) {
-                let lands = t + fixed >= target;
-                let dt = if lands { target - t } else { fixed };
+        if let Some(dt) = fixed {
+            if !ends && !frame_due && !out.tracers_due(step, t) {
                 let rebuilds = sys.rebuilds();
                 let s = sys.forces_and_advance(dt)?;
                 let at_rest = s.force2_max == 0.0;
-                let d = diagnostics(
+                let mut d = diagnostics(
                     step,
                     t,
                     if at_rest { 0.0 } else { dt },
@@ -126,12 +235,8 @@ pub fn run<const D: usize>(
                     prev,
                     rebuilds,
                 );
-                let energy = d.energy;
-                if step % diag_every == 0 || at_rest {
-                    for o in observers.iter_mut() {
-                        o.diagnostics(&d).map_err(SimError::Observer)?;
-                    }
-                }
+                euler_arrival(&mut d, &arrived, &s);
+                out.diagnostics(&d, at_rest)?;
                 if at_rest {
                     // Nothing moved (every force is zero), so the state is that of this step.
                     return Ok(RunSummary {
@@ -141,54 +246,45 @@ pub fn run<const D: usize>(
                         last: d,
                     });
                 }
-                prev = Some((t, energy));
-                t = if lands { target } else { t + dt };
+                prev = Some((t, d.energy));
+                arrived = euler_step_state(dt);
                 step += 1;
+                t = step as f64 * dt;
                 continue;
             }
         }
         let s = sys.compute_forces();
         let v_max = s.force2_max.sqrt();
-        let energy = s.energy / n;
-        let reason = if t >= c.t_end {
-            Some(StopReason::ReachedEnd)
-        } else if c.steps.is_some_and(|m| step >= m) {
-            Some(StopReason::ReachedStepLimit)
+        let reason = if ends {
+            Some(if t >= c.t_end - slack {
+                StopReason::ReachedEnd
+            } else {
+                StopReason::ReachedStepLimit
+            })
         } else if v_max == 0.0 {
             Some(StopReason::AtRest)
         } else {
             None
         };
-        let mut dt = match plan.time_step {
-            TimeStep::Fixed(dt) => dt,
+        // Adaptive steps land exactly on the next frame time and on t_end.
+        let (dt, landing) = match plan.time_step {
+            TimeStep::Fixed(dt) => (dt, None),
             TimeStep::Adaptive { a, cap } => {
+                let target = frames.next_after(t).map_or(c.t_end, |f| f.min(c.t_end));
                 let d = a / v_max;
-                cap.map_or(d, |m| d.min(m))
+                let dt = cap.map_or(d, |m| d.min(m));
+                if t + dt >= target {
+                    (target - t, Some(target))
+                } else {
+                    (dt, None)
+                }
             }
         };
-        let lands = t + dt >= target;
-        if lands {
-            dt = target - t;
-        }
         let step_dt = if reason.is_some() { 0.0 } else { dt };
-        let d = diagnostics(step, t, step_dt, &s, n, prev, sys.rebuilds());
-        if step % diag_every == 0 || reason.is_some() {
-            for o in observers.iter_mut() {
-                o.diagnostics(&d).map_err(SimError::Observer)?;
-            }
-        }
-        if frames.contains(t) {
-            let f = std::sync::Arc::new(sys.frame(step, t));
-            for o in observers.iter_mut() {
-                o.frame(&f).map_err(SimError::Observer)?;
-            }
-        }
-        if tracer_cfg.due(step, t) {
-            let sample = sys.tracer_sample(&tracers, tracer_cfg.radius, step, t)?;
-            for o in observers.iter_mut() {
-                o.tracers(&sample).map_err(SimError::Observer)?;
-            }
-        }
+        let mut d = diagnostics(step, t, step_dt, &s, n, prev, sys.rebuilds());
+        euler_arrival(&mut d, &arrived, &s);
+        out.diagnostics(&d, reason.is_some())?;
+        out.configuration(sys, step, t, frame_due)?;
         if let Some(reason) = reason {
             return Ok(RunSummary {
                 steps: step,
@@ -198,18 +294,60 @@ pub fn run<const D: usize>(
             });
         }
         sys.advance(dt, None)?;
-        prev = Some((t, energy));
-        t = if lands { target } else { t + dt };
+        prev = Some((t, d.energy));
+        arrived = euler_step_state(dt);
         step += 1;
+        t = match (fixed, landing) {
+            (Some(dt), _) => step as f64 * dt,
+            (None, Some(target)) => target,
+            (None, None) => t + dt,
+        };
     }
 }
 
-/// The diagnostics row of a step from the force sums at its start.
-fn diagnostics(
+/// What an Euler step of Δt leaves for the next row.
+fn euler_step_state(dt: f64) -> StepState {
+    StepState {
+        h_prev: dt,
+        stages: 1,
+        ..StepState::default()
+    }
+}
+
+/// Euler's columns of the step that arrived: one evaluation, no rejections, and the local
+/// error estimate (Δt/2)·max_i |F_i(x_{n+1}) − F_i(x_n)| (the force pass that just ran gives
+/// the change for nothing; it is Δt²/2·|dF/dt|, the leading term of Euler's local error).
+fn euler_arrival(d: &mut Diagnostics, arrived: &StepState, s: &ForceSums) {
+    d.stages = arrived.stages;
+    d.rejected = 0;
+    d.error = if arrived.stages == 0 {
+        f64::NAN
+    } else {
+        0.5 * arrived.h_prev * s.change2_max.sqrt()
+    };
+    d.rho = f64::NAN;
+}
+
+pub(crate) fn interrupted_summary(step: u64, t: f64) -> RunSummary {
+    RunSummary {
+        steps: step,
+        t,
+        reason: StopReason::Interrupted,
+        last: Diagnostics {
+            step,
+            t,
+            ..Diagnostics::default()
+        },
+    }
+}
+
+/// The diagnostics row of a step from the force sums at its start (the columns of the step
+/// that arrived are the integrator's to fill).
+pub(crate) fn diagnostics(
     step: u64,
     t: f64,
     dt: f64,
-    s: &softjam_core::fields::ForceSums,
+    s: &ForceSums,
     n: f64,
     prev: Option<(f64, f64)>,
     rebuilds: u64,
@@ -225,5 +363,9 @@ fn diagnostics(
         dv_dt: prev.map_or(f64::NAN, |(t0, e0)| (energy - e0) / (t - t0)),
         z: s.contacts as f64 / n, // `contacts` counts each contact twice
         rebuilds,
+        stages: 0,
+        rejected: 0,
+        error: f64::NAN,
+        rho: f64::NAN,
     }
 }

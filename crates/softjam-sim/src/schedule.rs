@@ -44,6 +44,11 @@ impl Schedule {
         self.times.get(i).copied()
     }
 
+    /// Whether a scheduled time lies in (lo, hi].
+    pub fn any_in(&self, lo: f64, hi: f64) -> bool {
+        self.next_after(lo).is_some_and(|s| s <= hi)
+    }
+
     pub fn contains(&self, t: f64) -> bool {
         self.times.binary_search_by(|s| s.total_cmp(&t)).is_ok()
     }
@@ -65,5 +70,7 @@ mod tests {
         assert_eq!(s.next_after(1.0), Some(2.0));
         assert_eq!(s.next_after(0.5), Some(1.0));
         assert_eq!(s.next_after(3.0), None);
+        assert!(s.any_in(0.5, 1.0) && s.any_in(1.5, 2.5) && !s.any_in(1.0, 1.9));
+        assert!(!s.any_in(3.0, 10.0));
     }
 }

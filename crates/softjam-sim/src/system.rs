@@ -8,7 +8,8 @@ use softjam_core::neighbour::cell_order;
 use softjam_core::neighbour::RadiusQuery;
 use softjam_core::rng::{normal_pair, Purpose};
 use softjam_core::{
-    Checkpoint, Frame, Harmonic, NeighbourError, PeriodicBox, TracerSample, Vector, VerletList,
+    Checkpoint, Frame, Harmonic, NeighbourError, PeriodicBox, StepState, TracerSample, Vector,
+    VerletList,
 };
 
 /// Particles, their forces and the neighbour list. Arrays are kept in cell order (re-sorted
@@ -24,7 +25,12 @@ pub struct System<const D: usize> {
     pub(crate) list: VerletList<D>,
     pub(crate) sums: ForceSums,
     /// Scratch for the per-pair terms of the force pass, kept to avoid allocating per step.
-    scratch: PairScratch<D>,
+    pub(crate) scratch: PairScratch<D>,
+    /// The multi-stage integrator's per-particle arrays (empty for Euler), permuted with the
+    /// particles at every rebuild, since a list may be rebuilt between stages.
+    pub(crate) stages: crate::rkc::StageArrays<D>,
+    /// Force evaluations so far (in this process).
+    pub(crate) evaluations: u64,
 }
 
 impl<const D: usize> System<D> {
@@ -48,6 +54,8 @@ impl<const D: usize> System<D> {
             list: VerletList::new(skin),
             sums: ForceSums::default(),
             scratch: PairScratch::default(),
+            stages: Default::default(),
+            evaluations: 0,
         };
         s.rebuild()?;
         s.compute_forces();
@@ -104,6 +112,7 @@ impl<const D: usize> System<D> {
             + per(self.forces.capacity(), 8 * D)
             + self.scratch.bytes()
             + self.list.bytes()
+            + self.stages.bytes()
     }
 
     /// Re-sorts the particles in cell order and rebuilds the Verlet list.
@@ -118,12 +127,19 @@ impl<const D: usize> System<D> {
         permute(&mut self.radii, &order);
         permute(&mut self.ids, &order);
         permute(&mut self.forces, &order);
+        self.stages.permute(&order);
         self.list.build(&self.pos, &self.radii, &self.bx)?;
         Ok(())
     }
 
+    /// Force evaluations so far.
+    pub fn evaluations(&self) -> u64 {
+        self.evaluations
+    }
+
     /// Forces on the current configuration; the system sums are kept.
     pub fn compute_forces(&mut self) -> ForceSums {
+        self.evaluations += 1;
         self.sums = force_pass(
             &Harmonic,
             &self.pos,
@@ -141,6 +157,7 @@ impl<const D: usize> System<D> {
     /// `advance(dt, None)` do, bit for bit, with one pass over the particles less. For a Δt
     /// that does not depend on these forces (a fixed step).
     pub fn forces_and_advance(&mut self, dt: f64) -> Result<ForceSums, NeighbourError> {
+        self.evaluations += 1;
         let (sums, moved) = force_pass_and_move(
             &Harmonic,
             &mut self.pos,
@@ -194,7 +211,7 @@ impl<const D: usize> System<D> {
 
     /// Rebuilds when the displacements since the last build may have let a contact escape the
     /// list ([`Moved::exceeds`]).
-    fn rebuild_if(&mut self, moved: Moved) -> Result<(), NeighbourError> {
+    pub(crate) fn rebuild_if(&mut self, moved: Moved) -> Result<(), NeighbourError> {
         if moved.exceeds(self.list.skin()) {
             self.rebuild()?;
         }
@@ -261,7 +278,13 @@ impl<const D: usize> System<D> {
     }
 
     /// The state at the top of a step, enough to resume bit for bit.
-    pub fn checkpoint(&self, step: u64, t: f64, previous: Option<(f64, f64)>) -> Checkpoint<D> {
+    pub fn checkpoint(
+        &self,
+        step: u64,
+        t: f64,
+        previous: Option<(f64, f64)>,
+        step_state: StepState,
+    ) -> Checkpoint<D> {
         Checkpoint {
             step,
             t,
@@ -274,11 +297,14 @@ impl<const D: usize> System<D> {
             build_positions: self.list.build_positions().to_vec(),
             builds: self.list.builds(),
             previous,
+            forces: self.forces.clone(),
+            step_state,
         }
     }
 
     /// The system of a checkpoint: same internal order, and the neighbour list rebuilt from the
-    /// positions of its last build, so it is the list the uninterrupted run had.
+    /// positions of its last build, so it is the list the uninterrupted run had. The forces are
+    /// the checkpoint's (Euler's error estimate compares against them) where it has them.
     pub fn restore(c: &Checkpoint<D>) -> Result<Self, NeighbourError> {
         let bx = PeriodicBox::<D>::new(c.box_side);
         let n = c.ids.len();
@@ -295,8 +321,14 @@ impl<const D: usize> System<D> {
             list,
             sums: ForceSums::default(),
             scratch: PairScratch::default(),
+            stages: Default::default(),
+            evaluations: 0,
         };
-        s.compute_forces();
+        if c.forces.len() == n {
+            s.forces = c.forces.clone();
+        } else {
+            s.compute_forces();
+        }
         Ok(s)
     }
 
@@ -341,7 +373,7 @@ fn add_noise<const D: usize>(step: &mut [f64; D], amp: f64, n: Noise, id: u32) {
     }
 }
 
-fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
+pub(crate) fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
     let out: Vec<T> = order.par_iter().map(|&o| v[o as usize]).collect();
     *v = out;
 }

@@ -101,8 +101,7 @@ fn real_main() -> Result<()> {
                     stop,
                 )
             })?;
-            summary(&o);
-            Ok(())
+            summary(&o)
         }
         Cmd::Inspect { file } => recording::inspect(&file),
         Cmd::Recover { input, output } => recording::recover(&input, &output),
@@ -110,8 +109,7 @@ fn real_main() -> Result<()> {
             let stop = stop_flag()?;
             let o = pool(0)?
                 .install(|| softjam_cli::simulate::resume(&input, out.as_deref(), quiet, stop))?;
-            summary(&o);
-            Ok(())
+            summary(&o)
         }
         Cmd::Bench(args) => softjam_cli::bench::main(&args),
     }
@@ -152,15 +150,25 @@ fn dry(plan: &softjam_sim::Plan) -> Result<()> {
     Ok(())
 }
 
-fn summary(o: &softjam_cli::simulate::Outcome) {
+/// The closing line; a run that stopped short of what was asked (the RKC tolerance could not
+/// be met) is an error, after its recording was finished.
+fn summary(o: &softjam_cli::simulate::Outcome) -> Result<()> {
     println!(
-                "softjam-sim: {} steps to t = {:.6e} ({}); wall {:.3} s; {:.3e} particle-steps/s; N = {}, {} threads",
-                o.summary.steps,
-                o.summary.t,
-                o.summary.reason,
-                o.wall_s,
-                o.particle_steps_per_s(),
-                o.n,
-                rayon::current_num_threads()
-            );
+        "softjam-sim: {} steps to t = {:.6e} ({}); {} force evaluations; wall {:.3} s; {:.3e} particle-steps/s; N = {}, {} threads",
+        o.summary.steps,
+        o.summary.t,
+        o.summary.reason,
+        o.evaluations,
+        o.wall_s,
+        o.particle_steps_per_s(),
+        o.n,
+        rayon::current_num_threads()
+    );
+    anyhow::ensure!(
+        o.summary.reason.is_success(),
+        "the run stopped at t = {:.6e}: {}",
+        o.summary.t,
+        o.summary.reason
+    );
+    Ok(())
 }
