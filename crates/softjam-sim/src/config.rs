@@ -248,6 +248,9 @@ pub struct RecordConfig {
     pub velocities: String,
     /// A checkpoint every this many steps (0: only when interrupted).
     pub checkpoint_every_steps: u64,
+    /// A checkpoint at least this often in seconds of wall time (0: none by time), so that a
+    /// large run killed early can still be resumed. Checkpoints never change the trajectory.
+    pub checkpoint_every_seconds: f64,
     /// Per-particle energies V_i in every frame.
     pub energies: bool,
     /// Frames also as `foxglove.PointCloud` on `/particles` (for Foxglove and `rerun`).
@@ -264,6 +267,7 @@ impl Default for RecordConfig {
             diagnostics_every: 1,
             velocities: "f64".into(),
             checkpoint_every_steps: 10_000,
+            checkpoint_every_seconds: 300.0,
             energies: false,
             point_cloud: false,
             tracers: TracerConfig::default(),
@@ -573,6 +577,13 @@ impl RunConfig {
                 "record.flush_seconds",
                 r.flush_seconds,
                 "must be positive and finite",
+            ));
+        }
+        if !(r.checkpoint_every_seconds >= 0.0 && r.checkpoint_every_seconds.is_finite()) {
+            return Err(invalid(
+                "record.checkpoint_every_seconds",
+                r.checkpoint_every_seconds,
+                "must be ≥ 0 and finite (0: no checkpoints by wall time)",
             ));
         }
         if r.diagnostics_every == 0 {

@@ -103,6 +103,8 @@ pub fn run<const D: usize>(
 pub(crate) struct Outputs<'a, 'o, const D: usize> {
     observers: &'a mut [&'o mut dyn Observer<D>],
     checkpoint_every: u64,
+    checkpoint_seconds: f64,
+    last_checkpoint: std::time::Instant,
     diag_every: u64,
     start_step: u64,
     tracer_cfg: crate::config::TracerConfig,
@@ -120,6 +122,8 @@ impl<'a, 'o, const D: usize> Outputs<'a, 'o, D> {
         Self {
             observers,
             checkpoint_every: r.checkpoint_every_steps,
+            checkpoint_seconds: r.checkpoint_every_seconds,
+            last_checkpoint: std::time::Instant::now(),
             diag_every: r.diagnostics_every.max(1),
             start_step,
             tracers: crate::system::choose_tracers(n, r.tracers.count as usize, r.tracers.seed),
@@ -127,7 +131,8 @@ impl<'a, 'o, const D: usize> Outputs<'a, 'o, D> {
         }
     }
 
-    /// A checkpoint at the top of `step` when one is scheduled or the run was interrupted.
+    /// A checkpoint at the top of `step` when one is scheduled (every so many steps, or so
+    /// many seconds of wall time since the last) or the run was interrupted.
     pub(crate) fn checkpoint_if(
         &mut self,
         interrupted: bool,
@@ -135,7 +140,11 @@ impl<'a, 'o, const D: usize> Outputs<'a, 'o, D> {
         make: impl FnOnce() -> Checkpoint<D>,
     ) -> Result<(), SimError> {
         let every = self.checkpoint_every;
-        if interrupted || (every > 0 && step % every == 0 && step != self.start_step) {
+        let by_steps = every > 0 && step % every == 0;
+        let by_time = self.checkpoint_seconds > 0.0
+            && self.last_checkpoint.elapsed().as_secs_f64() >= self.checkpoint_seconds;
+        if interrupted || ((by_steps || by_time) && step != self.start_step) {
+            self.last_checkpoint = std::time::Instant::now();
             let cp = make();
             for o in self.observers.iter_mut() {
                 o.checkpoint(&cp).map_err(SimError::Observer)?;
