@@ -213,6 +213,24 @@ pub fn run(file: &Path, out: Option<&Path>, sets: &[String], opt: RunOptions) ->
             d.figure(&f.spec.name).display()
         );
     }
+    // Tables across runs, rebuilt from the cached per-run ones every time (cheap, and the same
+    // bytes when nothing changed).
+    let combined = softjam_pipeline::ensemble::combine(&plan, |k| d.table(k), &d.tables)?;
+    if !combined.is_empty() {
+        softjam_pipeline::ensemble::ensemble(
+            &plan,
+            |k| d.table(k),
+            &d.tables,
+            plan.ensemble.t_ref,
+            plan.ensemble.reference.as_deref(),
+        )?;
+        println!(
+            "combined tables: {} in {}, with ensemble.parquet/.csv (mean ± standard error over seeds)",
+            combined.len(),
+            d.tables.display()
+        );
+    }
+    write_run_index(&d.runs.join("index.csv"), &plan)?;
     write_manifest(&out.join("manifest.json"), &plan, &d, &wall)?;
     println!("manifest {}", out.join("manifest.json").display());
     Ok(())
@@ -259,6 +277,15 @@ fn previous_walls(p: &Path) -> BTreeMap<String, f64> {
                 .collect()
         })
         .unwrap_or_default()
+}
+
+/// runs/index.csv: each run's label beside its content key (the recording's file name).
+fn write_run_index(p: &Path, plan: &Plan) -> Result<()> {
+    let mut text = String::from("label,key,recording\n");
+    for r in &plan.runs {
+        text.push_str(&format!("\"{}\",{},{}.mcap\n", r.label, r.key, r.key));
+    }
+    std::fs::write(p, text).with_context(|| format!("cannot write {}", p.display()))
 }
 
 fn write_manifest(p: &Path, plan: &Plan, d: &Dirs, wall: &BTreeMap<String, f64>) -> Result<()> {

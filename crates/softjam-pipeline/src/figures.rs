@@ -35,6 +35,18 @@ pub fn draw(
                 .collect();
             decay(stem, &runs)
         }
+        "ensemble_decay" | "ensemble_l_star" => {
+            let runs: Vec<(String, PathBuf)> = f
+                .inputs
+                .iter()
+                .map(|(l, k)| (l.clone(), table(k)))
+                .collect();
+            if f.spec.kind == "ensemble_decay" {
+                crate::ensemble_figures::decay(stem, &runs)
+            } else {
+                crate::ensemble_figures::l_star(stem, &runs)
+            }
+        }
         "l_star" => {
             let mut s = Vec::new();
             for (l, k) in &f.inputs {

@@ -2,6 +2,8 @@
 //! their parameters, figures naming the tables they plot. Each artefact is keyed by a hash of
 //! what it depends on, so a second execution redoes only what changed.
 
+pub mod ensemble;
+pub mod ensemble_figures;
 pub mod figure;
 pub mod figures;
 pub mod plan;

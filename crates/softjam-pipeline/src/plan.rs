@@ -91,8 +91,10 @@ pub const ANALYSES: [&str; 7] = [
     "intermittency",
     "displacements",
 ];
-pub const FIGURES: [&str; 8] = [
+pub const FIGURES: [&str; 10] = [
     "decay",
+    "ensemble_decay",
+    "ensemble_l_star",
     "speeds",
     "maps",
     "arrows",
@@ -137,7 +139,10 @@ pub struct FigureSpec {
 impl FigureSpec {
     /// Figures of every run of the plan (the rest show one run).
     pub fn all_runs(&self) -> bool {
-        matches!(self.kind.as_str(), "decay" | "l_star")
+        matches!(
+            self.kind.as_str(),
+            "decay" | "l_star" | "ensemble_decay" | "ensemble_l_star"
+        )
     }
 }
 
@@ -154,6 +159,29 @@ pub struct Pipeline {
     pub analysis: Vec<AnalysisSpec>,
     #[serde(default)]
     pub figure: Vec<FigureSpec>,
+    /// How the ensemble table compares groups of seeds (`[ensemble]`).
+    #[serde(default)]
+    pub ensemble: EnsembleSpec,
+}
+
+/// `[ensemble]`: the time at which the ensemble table reads speeds and the MSD, and the group
+/// the others are compared with (a run label without its `seed=` part, e.g.
+/// `variant=euler-a0.005`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnsembleSpec {
+    pub t_ref: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference: Option<String>,
+}
+
+impl Default for EnsembleSpec {
+    fn default() -> Self {
+        Self {
+            t_ref: 1000.0,
+            reference: None,
+        }
+    }
 }
 
 /// One thing the pipeline makes, with the key that decides whether it must be remade.
@@ -190,6 +218,7 @@ pub struct FigureItem {
 #[derive(Clone, Debug)]
 pub struct Plan {
     pub name: String,
+    pub ensemble: EnsembleSpec,
     pub runs: Vec<RunItem>,
     pub analyses: Vec<AnalysisItem>,
     pub figures: Vec<FigureItem>,
@@ -207,11 +236,11 @@ fn hash(parts: &[&str]) -> String {
 /// The analysis a figure reads.
 fn figure_source(kind: &str) -> &'static str {
     match kind {
-        "decay" => "decay",
+        "decay" | "ensemble_decay" => "decay",
         "speeds" => "speeds",
         "maps" => "fields",
         "arrows" => "displacements",
-        "correlation" | "l_star" => "correlate",
+        "correlation" | "l_star" | "ensemble_l_star" => "correlate",
         "intermittency" => "intermittency",
         _ => "msd",
     }
@@ -408,7 +437,18 @@ impl Pipeline {
                 inputs,
             });
         }
+        if let Some(r) = &self.ensemble.reference {
+            let groups: Vec<String> = runs.iter().map(|x| crate::ensemble::group_of(&x.label)).collect();
+            if !groups.contains(r) {
+                return Err(invalid(
+                    "ensemble.reference",
+                    r,
+                    format!("one of the groups {groups:?}"),
+                ));
+            }
+        }
         Ok(Plan {
+            ensemble: self.ensemble.clone(),
             name: self.name.clone(),
             runs,
             analyses,
