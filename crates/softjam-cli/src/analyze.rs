@@ -259,6 +259,18 @@ pub fn decay(a: &DecayArgs) -> Result<()> {
     }
     let t: Vec<f64> = rows.iter().map(|d| d.t).collect();
     let minus: Vec<f64> = rows.iter().map(|d| -d.dv_dt).collect();
+    // dV/dt of a row is the difference quotient over the step that arrived at it, so it
+    // belongs to that step's midpoint: with the stabilized integrator's long steps, placing it
+    // at the row's t would bias the fit. Rows that do not follow their step's start (a
+    // diagnostics_every > 1) keep their own t.
+    let t_mid: Vec<f64> = rows
+        .iter()
+        .enumerate()
+        .map(|(k, d)| match k.checked_sub(1).map(|j| &rows[j]) {
+            Some(p) if p.step + 1 == d.step => 0.5 * (p.t + d.t),
+            _ => d.t,
+        })
+        .collect();
     let v_rms: Vec<f64> = rows.iter().map(|d| d.v_rms).collect();
     ctx.save(
         "decay",
@@ -269,6 +281,7 @@ pub fn decay(a: &DecayArgs) -> Result<()> {
             col("v_rms", v_rms.clone()),
             col("v_max", rows.iter().map(|d| d.v_max).collect::<Vec<f64>>()),
             col("minus_dV_dt", minus.clone()),
+            col("t_mid", t_mid.clone()),
             col("dt", rows.iter().map(|d| d.dt).collect::<Vec<f64>>()),
             col("stages", rows.iter().map(|d| d.stages).collect::<Vec<u32>>()),
             col("rejected", rows.iter().map(|d| d.rejected).collect::<Vec<u64>>()),
@@ -285,8 +298,8 @@ pub fn decay(a: &DecayArgs) -> Result<()> {
     }
     let mut names = Vec::new();
     let mut cols: [Vec<f64>; 6] = Default::default();
-    for (name, y) in [("v_rms", &v_rms), ("minus_dV_dt", &minus)] {
-        if let Some(f) = power_law(&t, y, a.fit_min, t_max, 20) {
+    for (name, x, y) in [("v_rms", &t, &v_rms), ("minus_dV_dt", &t_mid, &minus)] {
+        if let Some(f) = power_law(x, y, a.fit_min, t_max, 20) {
             names.push(name.to_string());
             for (c, v) in cols.iter_mut().zip([
                 f.alpha,

@@ -22,6 +22,11 @@ fn dir() -> PathBuf {
 }
 
 fn record(name: &str, tracers: bool) -> PathBuf {
+    record_with(name, tracers, "")
+}
+
+/// A small recording; `top` goes at the top of the run file (e.g. the integrator).
+fn record_with(name: &str, tracers: bool, top: &str) -> PathBuf {
     let d = dir();
     let cfg = d.join(format!("{name}.toml"));
     let extra = if tracers {
@@ -31,7 +36,9 @@ fn record(name: &str, tracers: bool) -> PathBuf {
     };
     std::fs::write(
         &cfg,
-        format!("version = 1\nn = 2048\nt_end = 100.0\n[frames]\nper_decade = 3\n{extra}"),
+        format!(
+            "version = 1\nn = 2048\nt_end = 100.0\n{top}\n[frames]\nper_decade = 3\n{extra}"
+        ),
     )
     .expect("config");
     let out = d.join(format!("{name}.mcap"));
@@ -128,6 +135,30 @@ fn all_writes_every_table_with_provenance() {
         .get(0)
         .expect("row");
     assert!(alpha > 0.5 && alpha < 1.2, "v_rms exponent {alpha}");
+}
+
+/// A recording of the stabilized integrator goes through every analysis as an Euler one does:
+/// frames land on their times, tracers are sampled, and the decay table carries the
+/// integrator's columns.
+#[test]
+fn rkc_recordings_analyse_like_euler_ones() {
+    let rec = record_with("rkc", true, "integrator = \"rkc\"");
+    let out = dir().join("rkc-out");
+    let o = analyze(&["all", s(&rec), "--out", s(&out)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for t in ["decay", "fields", "l_star", "msd", "tracer_signals", "joint_histogram"] {
+        assert!(out.join(format!("{t}.parquet")).exists(), "{t} missing");
+    }
+    let fields = read(&out.join("fields.parquet"));
+    assert_eq!(fields.height(), 2048 * 7, "7 frames, each at its scheduled time");
+    let decay = read(&out.join("decay.parquet"));
+    let stages = decay.column("stages").expect("stages").u32().expect("u32").clone();
+    let most = (0..stages.len()).filter_map(|k| stages.get(k)).max().unwrap_or(0);
+    assert!(most >= 3, "RKC steps take several stages: at most {most}");
+    let rho = decay.column("rho").expect("rho").f64().expect("f64").clone();
+    assert!(rho.get(0).is_some_and(|r| r > 0.0), "ρ bound recorded");
+    let tracers = read(&out.join("tracer_signals.parquet"));
+    assert!(tracers.height() >= 10, "tracer samples: {}", tracers.height());
 }
 
 #[test]

@@ -27,6 +27,20 @@ fn config(dir: &Path) -> PathBuf {
     p
 }
 
+/// The stabilized integrator's run of the kill tests: long enough in wall time to be
+/// interrupted (its steps are long), with a checkpoint every 20 steps.
+fn rkc_config(dir: &Path) -> PathBuf {
+    let p = dir.with_extension("toml");
+    std::fs::write(
+        &p,
+        "version = 1\nn = 8192\nt_end = 30000.0\nseed = 4\nintegrator = \"rkc\"\n\
+         [frames]\nper_decade = 5\n\
+         [record]\ncheckpoint_every_steps = 20\nflush_seconds = 0.05\nchunk_size = 65536\n",
+    )
+    .expect("config");
+    p
+}
+
 /// (topic, log_time, sequence, data) of every message but the header.
 fn messages(p: &Path) -> Vec<(String, u64, u32, Vec<u8>)> {
     Replay::open(p)
@@ -120,8 +134,11 @@ fn start_and_stop(cfg: &Path, out: &Path, signal: &str) -> bool {
 /// An uninterrupted recording and the same run stopped by `signal`; None when the run ended
 /// before the signal came (then there is nothing to test).
 fn uninterrupted_and_stopped(name: &str, signal: &str) -> Option<(PathBuf, PathBuf)> {
+    stopped_with(name, signal, config(&tmp(name)))
+}
+
+fn stopped_with(name: &str, signal: &str, cfg: PathBuf) -> Option<(PathBuf, PathBuf)> {
     let a = tmp(&format!("{name}-a.mcap"));
-    let cfg = config(&tmp(name));
     full_run(&cfg, &a);
     let b = tmp(&format!("{name}-b.mcap"));
     if !start_and_stop(&cfg, &b, signal) {
@@ -158,30 +175,45 @@ fn sigkill_leaves_a_readable_prefix_that_resumes_bit_for_bit() {
     let Some((a, b)) = uninterrupted_and_stopped("kill", "-KILL") else {
         return;
     };
-    let r = Replay::open(&b).expect("the first chunk holds the header");
+    killed_resumes_like(&a, &b, "kill");
+}
+
+/// The same for the stabilized integrator: its checkpoints hold the controller's state, so
+/// the resumed recording equals the uninterrupted one message for message.
+#[test]
+fn rkc_sigkill_resumes_bit_for_bit() {
+    let name = "rkc-kill";
+    let Some((a, b)) = stopped_with(name, "-KILL", rkc_config(&tmp(name))) else {
+        return;
+    };
+    killed_resumes_like(&a, &b, name);
+}
+
+fn killed_resumes_like(a: &Path, b: &Path, name: &str) {
+    let r = Replay::open(b).expect("the first chunk holds the header");
     assert!(!r.is_finished());
     let (rows, why) = r.diagnostics(true).expect("prefix");
     assert!(why.is_some() || !rows.is_empty());
     let has_checkpoint = r.last_checkpoint::<2>().expect("read").is_some();
     drop(r);
-    let recovered = tmp("kill-recovered.mcap");
+    let recovered = tmp(&format!("{name}-recovered.mcap"));
     let o = bin()
         .arg("recover")
-        .arg(&b)
+        .arg(b)
         .arg(&recovered)
         .output()
         .expect("recover");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert!(Replay::open(&recovered).expect("open").is_finished());
-    let c = tmp("kill-c.mcap");
-    let o = resume(&b, Some(&c));
+    let c = tmp(&format!("{name}-c.mcap"));
+    let o = resume(b, Some(&c));
     if !has_checkpoint {
         assert!(!o.status.success());
         assert!(String::from_utf8_lossy(&o.stderr).contains("no checkpoint"));
         return;
     }
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_same(&a, &c);
+    assert_same(a, &c);
 }
 
 #[test]
