@@ -375,3 +375,67 @@ fn the_list_keeps_every_contact_between_rebuilds() {
     list_keeps_every_contact::<2>(600, 0.9);
     list_keeps_every_contact::<3>(600, 0.7);
 }
+
+/// A fixed Δt is never shortened: 600 steps of 0.05 end at t = 30 exactly as a fixed-step
+/// code's do, and each frame comes at the first step at or after its scheduled time.
+#[test]
+fn fixed_steps_keep_their_length_and_frames_come_at_the_first_step_after() {
+    let c = RunConfig {
+        n: 1024,
+        dt: Some(0.05),
+        t_end: 30.0,
+        ..RunConfig::default()
+    };
+    let frames = Schedule::new(Schedule::log_spaced(1.0, 30.0, 4));
+    let (keep, s) = run_config(c, &frames);
+    assert_eq!(s.reason, StopReason::ReachedEnd);
+    assert_eq!(s.steps, 600);
+    assert_eq!(s.t, 30.0);
+    assert!(keep.diags.iter().rev().skip(1).all(|d| d.dt == 0.05));
+    assert_eq!(keep.frames.len(), frames.len());
+    for (f, want) in keep.frames.iter().zip(frames.times()) {
+        assert_eq!(f.t, f.step as f64 * 0.05, "frame times are step times");
+        assert!(f.t >= want - 1e-9 && f.t < want + 0.05, "{want} taken at {}", f.t);
+    }
+}
+
+/// Euler's reported error, (Δt/2)·max_i |F_i(x₁) − F_i(x₀)|, against its true local error:
+/// Richardson from one step of Δt and two of Δt/2 (x(Δt) − x₁ ≈ 2(x₁' − x₁)). The estimate is
+/// the leading term of the true error, so the two agree to within tens of per cent.
+#[test]
+fn euler_error_estimate_matches_its_local_error() {
+    let c = RunConfig {
+        n: 2048,
+        t_end: 5.0,
+        seed: 9,
+        ..RunConfig::default()
+    };
+    let plan = c.validate().expect("valid");
+    let conf = configuration::<2>(&plan).expect("configuration");
+    let mut sys = initial_system(&plan, &conf).expect("system");
+    for _ in 0..50 {
+        sys.compute_forces();
+        sys.advance(0.02, None).expect("advance");
+    }
+    let dt = 0.05;
+    let mut one = sys.clone();
+    one.compute_forces();
+    one.advance(dt, None).expect("step");
+    let estimate = 0.5 * dt * one.compute_forces().change2_max.sqrt();
+    let mut two = sys.clone();
+    for _ in 0..2 {
+        two.compute_forces();
+        two.advance(dt / 2.0, None).expect("half step");
+    }
+    let (a, b) = (one.frame(0, 0.0), two.frame(0, 0.0));
+    let err = (0..a.positions.len())
+        .map(|i| {
+            let (p, q) = (a.unwrapped(i), b.unwrapped(i));
+            2.0 * ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt()
+        })
+        .fold(0.0f64, f64::max);
+    assert!(
+        estimate > 0.5 * err && estimate < 2.0 * err,
+        "estimate {estimate} against the local error {err}"
+    );
+}
