@@ -205,3 +205,28 @@ fn a_configuration_from_a_parquet_table_relaxes() {
         "{e}"
     );
 }
+
+/// An RKC run that cannot meet its tolerance exits with an error naming it, and its recording
+/// is finished (readable to the end).
+#[test]
+fn an_rkc_run_that_cannot_meet_its_tolerance_fails_with_a_finished_recording() {
+    let d = tmp("tol");
+    let rec = d.join("run.mcap");
+    let o = bin()
+        .args([
+            "run", "--n", "256", "--t-end", "5", "--quiet", "--integrator", "rkc", "--tol",
+            "1e-30", "--out",
+        ])
+        .arg(&rec)
+        .output()
+        .expect("runs");
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("rkc.tol") && !err.contains("panicked"), "{err}");
+    let r = softjam_record::Replay::open(&rec).expect("opens");
+    assert!(r.is_finished(), "the recording was finished");
+    let (rows, why) = r.diagnostics(false).expect("diagnostics");
+    assert!(why.is_none() && !rows.is_empty());
+    let o = run(&["run", "--n", "256", "--integrator", "rk4"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("`--integrator`"));
+}

@@ -292,3 +292,16 @@ fn resume_continues_bit_for_bit() {
     let t: Vec<f64> = second.frames.iter().map(|f| f.t).collect();
     assert!(t.contains(&20.0));
 }
+
+/// A tolerance no step can meet: the run says so and stops, with its last row, instead of
+/// looping.
+#[test]
+fn an_unmeetable_tolerance_stops_the_run_cleanly() {
+    let (keep, s, _) = go(rkc_config(256, 10.0, 1e-30, 1), &Schedule::default());
+    assert_eq!(s.reason, StopReason::ToleranceNotMet);
+    assert!(!s.reason.is_success());
+    let last = keep.diags.last().expect("a last row");
+    assert!(last.rejected >= 5, "{} rejections before giving up", last.rejected);
+    assert_eq!(last.t, 0.0);
+    assert!(s.reason.to_string().contains("rkc.tol"));
+}
