@@ -63,6 +63,9 @@ pub struct Overrides {
     /// `euler` (Δt = a / v_max, capped, or a fixed `--dt`) or `rkc` (stabilized, error-controlled).
     #[arg(long)]
     pub integrator: Option<String>,
+    /// Solvent temperature (k_B = 1; needs a fixed `--dt`).
+    #[arg(long)]
+    pub temperature: Option<f64>,
     /// RKC tolerance on each step's local displacement error, in units of R_s.
     #[arg(long)]
     pub tol: Option<f64>,
@@ -85,7 +88,7 @@ impl Overrides {
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f.clone() { c.$f = v; } )* };
         }
-        set!(dim, n, phi, seed, a, t_end, skin, threads);
+        set!(dim, n, phi, seed, a, t_end, skin, threads, temperature);
         if let Some(dt) = self.dt {
             c.dt = Some(dt);
         }

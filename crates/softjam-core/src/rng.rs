@@ -10,6 +10,8 @@ pub enum Purpose {
     InitialPosition = 1,
     ThermalNoise = 2,
     TracerChoice = 3,
+    /// The noise of a run at `temperature` > 0 (apart from the thermal-swell equilibration's).
+    RunNoise = 4,
 }
 
 #[inline(always)]

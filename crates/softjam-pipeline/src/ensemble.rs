@@ -69,6 +69,7 @@ fn run_columns(r: &RunItem, height: usize) -> Vec<Column> {
         ),
         Column::new("a".into(), vec![c.a; height]),
         Column::new("tol".into(), vec![c.rkc.tol; height]),
+        Column::new("temperature".into(), vec![c.temperature; height]),
         s("norm", c.rkc.norm.to_string()),
     ]
 }

@@ -63,6 +63,10 @@ pub struct Variant {
     pub tol: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub norm: Option<softjam_sim::ErrorNorm>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temperature: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dt: Option<f64>,
 }
 
 impl Variant {
@@ -78,6 +82,12 @@ impl Variant {
         }
         if let Some(n) = self.norm {
             c.rkc.norm = n;
+        }
+        if let Some(t) = self.temperature {
+            c.temperature = t;
+        }
+        if let Some(dt) = self.dt {
+            c.dt = Some(dt);
         }
     }
 }

@@ -288,6 +288,9 @@ pub struct RunConfig {
     pub a: f64,
     /// A fixed Δt instead of the adaptive rule (for comparisons with other codes).
     pub dt: Option<f64>,
+    /// Temperature of the solvent (k_B = 1): Euler–Maruyama noise √(2TΔt)·ξ on every step; needs
+    /// a fixed `dt` and the Euler integrator.
+    pub temperature: f64,
     /// `euler` (default) or `rkc`.
     pub integrator: IntegratorKind,
     pub rkc: RkcConfig,
@@ -313,6 +316,7 @@ impl Default for RunConfig {
             seed: 1,
             a: 0.02,
             dt: None,
+            temperature: 0.0,
             integrator: IntegratorKind::Euler,
             rkc: RkcConfig::default(),
             dt_max: Cap::Value(DEFAULT_DT_MAX),
@@ -437,6 +441,29 @@ impl RunConfig {
         }
         if !(k.h0 > 0.0 && k.h0.is_finite()) {
             return Err(invalid("rkc.h0", k.h0, "must be positive and finite"));
+        }
+        if !(self.temperature >= 0.0 && self.temperature.is_finite()) {
+            return Err(invalid(
+                "temperature",
+                self.temperature,
+                "must be ≥ 0 and finite",
+            ));
+        }
+        if self.temperature > 0.0 {
+            if self.integrator == IntegratorKind::Rkc {
+                return Err(invalid(
+                    "temperature",
+                    self.temperature,
+                    "the stabilized integrator has no stochastic variant: use integrator = \"euler\" with a fixed `dt` for T > 0",
+                ));
+            }
+            if self.dt.is_none() {
+                return Err(invalid(
+                    "temperature",
+                    self.temperature,
+                    "T > 0 needs a fixed `dt`: with noise v_max is set by the noise, so the adaptive rule Δt = a / v_max is meaningless",
+                ));
+            }
         }
         let rkc = match self.integrator {
             IntegratorKind::Euler => None,
@@ -670,6 +697,16 @@ mod tests {
         bad(|c| c.version = 2, "version");
         bad(|c| c.dt_max = Cap::Value(-1.0), "dt_max");
         bad(|c| c.rkc.tol = 0.0, "rkc.tol");
+        bad(|c| c.temperature = -1.0, "temperature");
+        bad(|c| c.temperature = 1e-4, "temperature");
+        bad(
+            |c| {
+                c.temperature = 1e-4;
+                c.dt = Some(0.05);
+                c.integrator = IntegratorKind::Rkc;
+            },
+            "temperature",
+        );
         bad(|c| c.rkc.max_stages = 1, "rkc.max_stages");
         bad(
             |c| {

@@ -77,6 +77,7 @@ pub fn initial_system<const D: usize>(
             seed: c.seed,
             step,
             temperature: c.init.temperature,
+            purpose: softjam_core::rng::Purpose::ThermalNoise,
         };
         s.advance(c.init.dt_equil, Some(noise)).map_err(box_err)?;
     }

@@ -230,8 +230,15 @@ fn run_euler<const D: usize>(
         // A fixed step with nothing to record from this configuration but diagnostics, and no
         // end in sight: forces and the move in one sweep (the same numbers as the two-pass
         // path below, which every other step takes).
+        let noise = (c.temperature > 0.0).then_some(crate::system::Noise {
+            seed: c.seed,
+            step,
+            temperature: c.temperature,
+            purpose: softjam_core::rng::Purpose::RunNoise,
+        });
         if let Some(dt) = fixed {
-            if !ends && !frame_due && !out.tracers_due(step, t) {
+            // The fused sweep has no noise; a run at T > 0 takes the two-pass path.
+            if !ends && !frame_due && !out.tracers_due(step, t) && noise.is_none() {
                 let rebuilds = sys.rebuilds();
                 let s = sys.forces_and_advance(dt)?;
                 let at_rest = s.force2_max == 0.0;
@@ -270,7 +277,7 @@ fn run_euler<const D: usize>(
             } else {
                 StopReason::ReachedStepLimit
             })
-        } else if v_max == 0.0 {
+        } else if v_max == 0.0 && noise.is_none() {
             Some(StopReason::AtRest)
         } else {
             None
@@ -302,7 +309,7 @@ fn run_euler<const D: usize>(
                 last: d,
             });
         }
-        sys.advance(dt, None)?;
+        sys.advance(dt, noise)?;
         prev = Some((t, d.energy));
         arrived = euler_step_state(dt);
         step += 1;

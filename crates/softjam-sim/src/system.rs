@@ -347,12 +347,15 @@ impl<const D: usize> System<D> {
     }
 }
 
-/// Thermal noise of an Euler–Maruyama step, keyed by (seed, step, particle identity).
+/// Thermal noise of an Euler–Maruyama step, keyed by (seed, purpose, step, particle identity).
 #[derive(Clone, Copy, Debug)]
 pub struct Noise {
     pub seed: u64,
     pub step: u64,
     pub temperature: f64,
+    /// `ThermalNoise` for the thermal-swell equilibration, `RunNoise` for a run at T > 0, so
+    /// the two never share random numbers.
+    pub purpose: Purpose,
 }
 
 #[inline]
@@ -361,7 +364,7 @@ fn add_noise<const D: usize>(step: &mut [f64; D], amp: f64, n: Noise, id: u32) {
     for p in 0..pairs {
         let (g0, g1) = normal_pair(
             n.seed,
-            Purpose::ThermalNoise,
+            n.purpose,
             n.step,
             u64::from(id) * pairs + p,
         );

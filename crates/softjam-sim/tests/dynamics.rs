@@ -439,3 +439,36 @@ fn euler_error_estimate_matches_its_local_error() {
         "estimate {estimate} against the local error {err}"
     );
 }
+
+/// A dilute box (φ = 10⁻³, hardly a contact) at T > 0 diffuses freely: the MSD is 2dTt within
+/// its statistical error (relative √(2/(dN)) for N independent walkers), and the same bits come
+/// out on 1 and 3 threads.
+#[test]
+fn a_dilute_box_at_temperature_diffuses_freely() {
+    let (temperature, dt, t_end, n) = (0.01, 0.01, 5.0, 4000u64);
+    let c = RunConfig {
+        n,
+        phi: 0.001,
+        dt: Some(dt),
+        temperature,
+        t_end,
+        seed: 5,
+        ..RunConfig::default()
+    };
+    let frames = Schedule::new(vec![0.0, t_end]);
+    let (keep, s) = with_threads(1, || run_config(c.clone(), &frames));
+    assert_eq!(s.reason, StopReason::ReachedEnd);
+    let (a, b) = (&keep.frames[0], &keep.frames[1]);
+    let msd: f64 = (0..n as usize)
+        .map(|i| {
+            let (p, q) = (a.unwrapped(i), b.unwrapped(i));
+            (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)
+        })
+        .sum::<f64>()
+        / n as f64;
+    let want = 2.0 * 2.0 * temperature * t_end;
+    let se = want * (2.0 / (2.0 * n as f64)).sqrt();
+    assert!((msd - want).abs() < 4.0 * se, "MSD {msd}, 2dTt = {want} ± {se}");
+    let (again, _) = with_threads(3, || run_config(c, &frames));
+    assert_eq!(again.frames[1].positions, b.positions);
+}
