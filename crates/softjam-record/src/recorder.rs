@@ -182,6 +182,10 @@ impl<const D: usize> Recorder<D> {
         };
         w.write_to_known_channel(&hdr, &header.encode_to_vec())
             .map_err(mcap_err)?;
+        // The header in a chunk of its own, on disk before anything else: a recording is
+        // identifiable (and resumable from its configuration) from the moment it exists, even
+        // when the disk fills before the first frame's chunk closes.
+        w.flush().map_err(mcap_err)?;
         let (tx, rx) = sync_channel(4096);
         let frames: Throttle = Arc::new((Mutex::new(0), Condvar::new()));
         let ctx = Thread {

@@ -282,3 +282,17 @@ fn frames_can_carry_particle_energies() {
     assert!((w.energies.iter().sum::<f64>() - total).abs() < 1e-9 * total.max(1.0));
     let _ = w.encoded_len();
 }
+
+/// The header is in a chunk of its own and on disk as soon as the recorder exists, so a run
+/// whose first frame never reaches the disk (killed, or a full disk) still leaves a file that
+/// says what it is.
+#[test]
+fn the_header_is_on_disk_before_anything_else() {
+    let path = tmp("early.mcap");
+    let r = Recorder::<2>::create(&path, &header(4), &RecordOptions::default()).expect("create");
+    let early = Replay::open(&path).expect("an unfinished file with its header");
+    assert_eq!(early.header().n, 4);
+    assert!(!early.is_finished());
+    drop(early);
+    r.finish().expect("finish");
+}
