@@ -190,6 +190,8 @@ pub struct Outcome {
     /// Force evaluations in this process (one per Euler step; s per s-stage RKC step, and
     /// those of rejected attempts).
     pub evaluations: u64,
+    /// Worker threads the run had.
+    pub threads: usize,
 }
 
 impl Outcome {
@@ -327,6 +329,7 @@ fn drive<const D: usize>(
         wall_s,
         steps_run: summary.steps - start.step,
         evaluations: sys.evaluations() - evaluations0,
+        threads: rayon::current_num_threads(),
     })
 }
 

@@ -162,7 +162,7 @@ fn summary(o: &softjam_cli::simulate::Outcome) -> Result<()> {
         o.wall_s,
         o.particle_steps_per_s(),
         o.n,
-        rayon::current_num_threads()
+        o.threads
     );
     anyhow::ensure!(
         o.summary.reason.is_success(),
