@@ -260,7 +260,8 @@ fn record_overhead(n: usize, threads: usize, reps: usize) -> Result<RecordRow> {
 
 pub fn main(args: &BenchArgs) -> Result<()> {
     let mut rows = Vec::new();
-    if !args.json {
+    let per_step = args.protocol.iter().any(|p| p == "peer" || p == "late");
+    if !args.json && per_step {
         println!(
             "{:<8} {:>2} {:>8} {:>5} {:>7} {:>14} {:>9} {:>22} {:>11} {:>12}",
             "protocol",

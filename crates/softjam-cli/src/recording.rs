@@ -87,6 +87,25 @@ pub fn plan_of(r: &Replay) -> Result<Plan> {
     Ok(c.validate()?)
 }
 
+/// The integrator and its parameters, as `inspect` prints them.
+pub fn integrator_line(c: &RunConfig) -> String {
+    match (c.integrator, c.dt) {
+        (softjam_sim::IntegratorKind::Rkc, _) => format!(
+            "rkc (tol = {}, norm = {}, max_stages = {})",
+            c.rkc.tol, c.rkc.norm, c.rkc.max_stages
+        ),
+        (_, Some(dt)) => format!("euler, fixed dt = {dt}"),
+        (_, None) => format!(
+            "euler, dt = a / v_max with a = {}, dt_max = {}",
+            c.a,
+            match c.dt_max {
+                softjam_sim::config::Cap::Value(v) => v.to_string(),
+                softjam_sim::config::Cap::Word(_) => "none".to_string(),
+            }
+        ),
+    }
+}
+
 /// `softjam-sim inspect`.
 pub fn inspect(path: &Path) -> Result<()> {
     let r = Replay::open(path)?;
@@ -105,6 +124,9 @@ pub fn inspect(path: &Path) -> Result<()> {
         "positions   {}; velocities {}",
         h.position_convention, h.velocity_precision
     );
+    if let Ok(c) = RunConfig::from_toml(&h.config_toml) {
+        println!("integrator  {}", integrator_line(&c));
+    }
     if let Some(s) = &h.schedule {
         println!(
             "schedule    {} frame times, diagnostics every {} steps, checkpoints every {} steps",

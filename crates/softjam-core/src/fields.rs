@@ -199,6 +199,26 @@ pub fn take_chunk<const D: usize>(
     (f2sum, f2max, change2, Moved::default())
 }
 
+/// Chunk `c`'s forces out of `scratch` one particle at a time, `f(k, F)` for the k-th particle
+/// of the chunk, leaving those entries zero: for a caller that uses each force once and needs
+/// no copy of it (an intermediate stage of a multi-stage step) nor the sums.
+#[inline(always)]
+pub fn take_each<const D: usize>(
+    scratch: &PairScratch<D>,
+    c: usize,
+    len: usize,
+    mut f: impl FnMut(usize, &Vector<D>),
+) {
+    for (k, a) in scratch.acc[c * CHUNK..c * CHUNK + len].iter().enumerate() {
+        let mut v = [0.0; D];
+        for (x, q) in v.iter_mut().zip(a) {
+            *x = f64::from_bits(q.load(Relaxed));
+            q.store(0, Relaxed);
+        }
+        f(k, &v);
+    }
+}
+
 /// The system sums of a pass from its pair totals and its chunks' sums in chunk order.
 pub fn finish_sums(pair: &PairTotals, chunks: &[ParticleSums]) -> ForceSums {
     combine(&pair.0, chunks)

@@ -15,7 +15,8 @@ use crate::config::{ErrorNorm, Rkc};
 use crate::system::{permute, System};
 use rayon::prelude::*;
 use softjam_core::fields::{
-    euler_move, finish_sums, pair_terms, pair_terms_with_stiffness, take_chunk, take_stiffness,
+    euler_move, finish_sums, pair_terms, pair_terms_with_stiffness, take_chunk, take_each,
+    take_stiffness,
     ForceSums, Moved, ParticleSums, CHUNK,
 };
 use softjam_core::{Harmonic, NeighbourError, Vector};
@@ -183,8 +184,9 @@ impl<const D: usize> System<D> {
     pub fn rkc_begin(&mut self) {
         let n = self.pos.len();
         let st = &mut self.stages;
-        copy_into(&mut st.x0, &self.pos);
-        copy_into(&mut st.img0, &self.img);
+        // x0 and img0 are filled by the first stage's sweep, which reads the particles anyway.
+        st.x0.resize(n, [0.0; D]);
+        st.img0.resize(n, [0; D]);
         // F(y_n) moves to f0; the force buffer is overwritten by the first stage's pass.
         st.f0.resize(n, [0.0; D]);
         std::mem::swap(&mut st.f0, &mut self.forces);
@@ -226,7 +228,8 @@ impl<const D: usize> System<D> {
         Ok(self.last_pass(h, norm))
     }
 
-    /// d_1 = μ̃_1 h F(y_n), and d_0 = 0.
+    /// d_1 = μ̃_1 h F(y_n), and d_0 = 0; the start y_n (and its images) saved on the way, for
+    /// a rejected attempt to go back to.
     fn first_stage(&mut self, mh: f64) -> Moved {
         let bx = self.bx;
         let xb = self.list.build_positions();
@@ -238,19 +241,21 @@ impl<const D: usize> System<D> {
             .zip(self.img.par_chunks_mut(CHUNK))
             .zip(st.d1.par_chunks_mut(CHUNK))
             .zip(st.d2.par_chunks_mut(CHUNK))
+            .zip(st.x0.par_chunks_mut(CHUNK))
+            .zip(st.img0.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(k, (((xs, ims), d1), d2))| {
+            .map(|(k, (((((xs, ims), d1), d2), x0), i0))| {
                 let mut m = Moved::default();
                 let at = k * CHUNK;
-                for (q, (((x, im), d), z)) in
-                    xs.iter_mut().zip(ims.iter_mut()).zip(d1).zip(d2).enumerate()
-                {
+                for q in 0..xs.len() {
                     let i = at + q;
+                    x0[q] = xs[q];
+                    i0[q] = ims[q];
                     for a in 0..D {
-                        d[a] = mh * f0[i][a];
+                        d1[q][a] = mh * f0[i][a];
                     }
-                    *z = [0.0; D];
-                    m.push(euler_move(&bx, x, im, d, &xb[i]));
+                    d2[q] = [0.0; D];
+                    m.push(euler_move(&bx, &mut xs[q], &mut ims[q], &d1[q], &xb[i]));
                 }
                 m
             })
@@ -260,7 +265,8 @@ impl<const D: usize> System<D> {
 
     /// A stage j ≥ 2: the force pass at Y_{j−1}, and in its sweep
     /// d_j = μ d_{j−1} + ν d_{j−2} + μ̃h F(Y_{j−1}) + γ̃h F(y_n) (into d2, then d1 ↔ d2) and
-    /// the move to Y_j.
+    /// the move to Y_j. The forces of an intermediate stage are used once, where they are taken
+    /// out of the pass's buffer: they are never stored.
     fn stage(&mut self, mu: f64, nu: f64, mh: f64, gh: f64) -> Moved {
         self.evaluations += 1;
         let _ = pair_terms(
@@ -277,32 +283,25 @@ impl<const D: usize> System<D> {
         let st = &mut self.stages;
         let (f0, d1) = (&st.f0, &st.d1);
         let moved = self
-            .forces
+            .pos
             .par_chunks_mut(CHUNK)
-            .zip(self.pos.par_chunks_mut(CHUNK))
             .zip(self.img.par_chunks_mut(CHUNK))
             .zip(st.d2.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(k, (((fs, xs), ims), dn))| {
-                take_chunk(scratch, k, fs);
+            .map(|(k, ((xs, ims), dn))| {
                 let mut m = Moved::default();
                 let at = k * CHUNK;
-                for (q, (((f, x), im), d)) in fs
-                    .iter()
-                    .zip(xs.iter_mut())
-                    .zip(ims.iter_mut())
-                    .zip(dn)
-                    .enumerate()
-                {
+                take_each(scratch, k, xs.len(), |q, f| {
                     let i = at + q;
+                    let d = &mut dn[q];
                     let mut delta = [0.0; D];
                     for a in 0..D {
                         let new = mu * d1[i][a] + nu * d[a] + mh * f[a] + gh * f0[i][a];
                         delta[a] = new - d1[i][a];
                         d[a] = new;
                     }
-                    m.push(euler_move(&bx, x, im, &delta, &xb[i]));
-                }
+                    m.push(euler_move(&bx, &mut xs[q], &mut ims[q], &delta, &xb[i]));
+                });
                 m
             })
             .reduce(Moved::default, Moved::merge);
