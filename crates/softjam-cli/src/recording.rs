@@ -92,7 +92,9 @@ pub fn integrator_line(c: &RunConfig) -> String {
     match (c.integrator, c.dt) {
         (softjam_sim::IntegratorKind::Rkc, _) => format!(
             "rkc (tol = {}, norm = {}, max_stages = {})",
-            c.rkc.tol, c.rkc.norm, c.rkc.max_stages
+            c.rkc.tol_for(c.dim),
+            c.rkc.norm,
+            c.rkc.max_stages
         ),
         (_, Some(dt)) => format!("euler, fixed dt = {dt}"),
         (_, None) => format!(

@@ -113,7 +113,7 @@ impl Overrides {
             };
         }
         if let Some(t) = self.tol {
-            c.rkc.tol = t;
+            c.rkc.tol = Some(t);
         }
         if let Some(m) = &self.error_norm {
             c.rkc.norm = match m.as_str() {

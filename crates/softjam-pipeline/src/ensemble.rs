@@ -68,7 +68,7 @@ fn run_columns(r: &RunItem, height: usize) -> Vec<Column> {
             format!("{:?}", c.integrator).to_lowercase(),
         ),
         Column::new("a".into(), vec![c.a; height]),
-        Column::new("tol".into(), vec![c.rkc.tol; height]),
+        Column::new("tol".into(), vec![c.rkc.tol_for(c.dim); height]),
         Column::new("temperature".into(), vec![c.temperature; height]),
         s("norm", c.rkc.norm.to_string()),
     ]

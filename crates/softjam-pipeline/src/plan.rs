@@ -78,7 +78,7 @@ impl Variant {
             c.a = a;
         }
         if let Some(t) = self.tol {
-            c.rkc.tol = t;
+            c.rkc.tol = Some(t);
         }
         if let Some(n) = self.norm {
             c.rkc.norm = n;
@@ -555,7 +555,7 @@ mod tests {
         let r = &p.runs[4];
         assert_eq!(r.label, "variant=rkc,phi=0.85,seed=1");
         assert_eq!(r.config.integrator, softjam_sim::IntegratorKind::Rkc);
-        assert_eq!(r.config.rkc.tol, 1e-4);
+        assert_eq!(r.config.rkc.tol, Some(1e-4));
         let dup = text.replace("label = \"rkc\"", "label = \"euler\"");
         let e = Pipeline::from_toml(&dup)
             .expect("parses")

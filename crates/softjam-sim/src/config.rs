@@ -166,15 +166,26 @@ impl std::fmt::Display for ErrorNorm {
     }
 }
 
-/// Default RKC tolerance on the local displacement error per step, in units of R_s.
-pub const DEFAULT_RKC_TOL: f64 = 1e-3;
+/// Default RKC tolerance on the local displacement error per step, in units of R_s, per
+/// dimension: the loosest that kept every ensemble number of `pipelines/integrators.toml`
+/// (d = 2) and `integrators-3d.toml` (d = 3) within two standard errors of Euler at a = 0.005
+/// (10⁻³ lowered α by 4.3 standard errors in d = 3; 10⁻⁴ did not).
+pub fn default_rkc_tol(dim: u32) -> f64 {
+    if dim == 3 {
+        1e-4
+    } else {
+        1e-3
+    }
+}
 
 /// `[rkc]`: the stabilized integrator's parameters (used when `integrator = "rkc"`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RkcConfig {
-    /// Tolerance on the local error of a step's displacements, in units of R_s.
-    pub tol: f64,
+    /// Tolerance on the local error of a step's displacements, in units of R_s (default
+    /// [`default_rkc_tol`]: 10⁻³ in d = 2, 10⁻⁴ in d = 3).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tol: Option<f64>,
     /// How the per-particle errors are reduced: `rms` or `max`.
     pub norm: ErrorNorm,
     /// Most stages a step may take; a step that would need more is shortened to fit.
@@ -183,10 +194,17 @@ pub struct RkcConfig {
     pub h0: f64,
 }
 
+impl RkcConfig {
+    /// The tolerance in force for a run in `dim` dimensions.
+    pub fn tol_for(&self, dim: u32) -> f64 {
+        self.tol.unwrap_or_else(|| default_rkc_tol(dim))
+    }
+}
+
 impl Default for RkcConfig {
     fn default() -> Self {
         Self {
-            tol: DEFAULT_RKC_TOL,
+            tol: None,
             norm: ErrorNorm::Rms,
             max_stages: 500,
             h0: 1e-3,
@@ -429,8 +447,9 @@ impl RunConfig {
             }
         };
         let k = &self.rkc;
-        if !(k.tol > 0.0 && k.tol <= 1.0) {
-            return Err(invalid("rkc.tol", k.tol, "must be in (0, 1] (units of R_s)"));
+        let tol = k.tol_for(self.dim);
+        if !(tol > 0.0 && tol <= 1.0) {
+            return Err(invalid("rkc.tol", tol, "must be in (0, 1] (units of R_s)"));
         }
         if !(2..=100_000).contains(&k.max_stages) {
             return Err(invalid(
@@ -476,7 +495,7 @@ impl RunConfig {
                     ));
                 }
                 Some(Rkc {
-                    tol: k.tol,
+                    tol,
                     norm: k.norm,
                     max_stages: k.max_stages,
                     h0: k.h0,
@@ -696,7 +715,7 @@ mod tests {
         bad(|c| c.t_end = 0.0, "t_end");
         bad(|c| c.version = 2, "version");
         bad(|c| c.dt_max = Cap::Value(-1.0), "dt_max");
-        bad(|c| c.rkc.tol = 0.0, "rkc.tol");
+        bad(|c| c.rkc.tol = Some(0.0), "rkc.tol");
         bad(|c| c.temperature = -1.0, "temperature");
         bad(|c| c.temperature = 1e-4, "temperature");
         bad(

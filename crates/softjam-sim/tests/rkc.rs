@@ -47,7 +47,7 @@ fn rkc_config(n: u64, t_end: f64, tol: f64, seed: u64) -> RunConfig {
         integrator: IntegratorKind::Rkc,
         ..RunConfig::default()
     };
-    c.rkc.tol = tol;
+    c.rkc.tol = Some(tol);
     c
 }
 
