@@ -283,8 +283,14 @@ pub fn decay(a: &DecayArgs) -> Result<()> {
             col("minus_dV_dt", minus.clone()),
             col("t_mid", t_mid.clone()),
             col("dt", rows.iter().map(|d| d.dt).collect::<Vec<f64>>()),
-            col("stages", rows.iter().map(|d| d.stages).collect::<Vec<u32>>()),
-            col("rejected", rows.iter().map(|d| d.rejected).collect::<Vec<u64>>()),
+            col(
+                "stages",
+                rows.iter().map(|d| d.stages).collect::<Vec<u32>>(),
+            ),
+            col(
+                "rejected",
+                rows.iter().map(|d| d.rejected).collect::<Vec<u64>>(),
+            ),
             col("error", rows.iter().map(|d| d.error).collect::<Vec<f64>>()),
             col("rho", rows.iter().map(|d| d.rho).collect::<Vec<f64>>()),
         ])?,

@@ -104,8 +104,19 @@ pub fn main(args: &BenchArgs) -> Result<()> {
     if !args.json {
         println!(
             "{:<6} {:>2} {:>8} {:>4} {:>7} {:>8} {:>10} {:>10} {:>10} {:>12} {:>12} {:>8} {:>8}",
-            "aging", "d", "N", "phi", "threads", "t_end", "integr.", "steps", "force evs", "wall s",
-            "V(t_end)", "evs ×", "wall ×"
+            "aging",
+            "d",
+            "N",
+            "phi",
+            "threads",
+            "t_end",
+            "integr.",
+            "steps",
+            "force evs",
+            "wall s",
+            "V(t_end)",
+            "evs ×",
+            "wall ×"
         );
     }
     for (d, n, phi) in cases(args) {

@@ -9,7 +9,8 @@ use softjam_sim::config::Cap;
 use softjam_sim::init::{configuration, initial_system};
 use softjam_sim::run::Start;
 use softjam_sim::{
-    Diagnostics, ErrorNorm, InitKind, IntegratorKind, Observer, ObserverError, Plan, RunConfig, RunSummary, Schedule, System,
+    Diagnostics, ErrorNorm, InitKind, IntegratorKind, Observer, ObserverError, Plan, RunConfig,
+    RunSummary, Schedule, System,
 };
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -36,9 +36,7 @@ fn record_with(name: &str, tracers: bool, top: &str) -> PathBuf {
     };
     std::fs::write(
         &cfg,
-        format!(
-            "version = 1\nn = 2048\nt_end = 100.0\n{top}\n[frames]\nper_decade = 3\n{extra}"
-        ),
+        format!("version = 1\nn = 2048\nt_end = 100.0\n{top}\n[frames]\nper_decade = 3\n{extra}"),
     )
     .expect("config");
     let out = d.join(format!("{name}.mcap"));
@@ -146,19 +144,47 @@ fn rkc_recordings_analyse_like_euler_ones() {
     let out = dir().join("rkc-out");
     let o = analyze(&["all", s(&rec), "--out", s(&out)]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for t in ["decay", "fields", "l_star", "msd", "tracer_signals", "joint_histogram"] {
+    for t in [
+        "decay",
+        "fields",
+        "l_star",
+        "msd",
+        "tracer_signals",
+        "joint_histogram",
+    ] {
         assert!(out.join(format!("{t}.parquet")).exists(), "{t} missing");
     }
     let fields = read(&out.join("fields.parquet"));
-    assert_eq!(fields.height(), 2048 * 7, "7 frames, each at its scheduled time");
+    assert_eq!(
+        fields.height(),
+        2048 * 7,
+        "7 frames, each at its scheduled time"
+    );
     let decay = read(&out.join("decay.parquet"));
-    let stages = decay.column("stages").expect("stages").u32().expect("u32").clone();
-    let most = (0..stages.len()).filter_map(|k| stages.get(k)).max().unwrap_or(0);
+    let stages = decay
+        .column("stages")
+        .expect("stages")
+        .u32()
+        .expect("u32")
+        .clone();
+    let most = (0..stages.len())
+        .filter_map(|k| stages.get(k))
+        .max()
+        .unwrap_or(0);
     assert!(most >= 3, "RKC steps take several stages: at most {most}");
-    let rho = decay.column("rho").expect("rho").f64().expect("f64").clone();
+    let rho = decay
+        .column("rho")
+        .expect("rho")
+        .f64()
+        .expect("f64")
+        .clone();
     assert!(rho.get(0).is_some_and(|r| r > 0.0), "ρ bound recorded");
     let tracers = read(&out.join("tracer_signals.parquet"));
-    assert!(tracers.height() >= 10, "tracer samples: {}", tracers.height());
+    assert!(
+        tracers.height() >= 10,
+        "tracer samples: {}",
+        tracers.height()
+    );
 }
 
 #[test]

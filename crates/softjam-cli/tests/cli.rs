@@ -214,15 +214,27 @@ fn an_rkc_run_that_cannot_meet_its_tolerance_fails_with_a_finished_recording() {
     let rec = d.join("run.mcap");
     let o = bin()
         .args([
-            "run", "--n", "256", "--t-end", "5", "--quiet", "--integrator", "rkc", "--tol",
-            "1e-30", "--out",
+            "run",
+            "--n",
+            "256",
+            "--t-end",
+            "5",
+            "--quiet",
+            "--integrator",
+            "rkc",
+            "--tol",
+            "1e-30",
+            "--out",
         ])
         .arg(&rec)
         .output()
         .expect("runs");
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("rkc.tol") && !err.contains("panicked"), "{err}");
+    assert!(
+        err.contains("rkc.tol") && !err.contains("panicked"),
+        "{err}"
+    );
     let r = softjam_record::Replay::open(&rec).expect("opens");
     assert!(r.is_finished(), "the recording was finished");
     let (rows, why) = r.diagnostics(false).expect("diagnostics");

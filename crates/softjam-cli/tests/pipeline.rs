@@ -89,3 +89,76 @@ fn reruns_only_what_changed_and_reproduces_bytes() {
             .expect("json");
     assert_eq!(m["artefacts"].as_array().map(Vec::len), Some(2 + 4 + 2));
 }
+
+/// A pipeline that sweeps seeds writes one long table per analysis table, with the sweep
+/// parameters as columns, and an ensemble table with the mean and standard error over seeds
+/// that equals what the per-run fits give; a rerun rewrites them byte for byte.
+#[test]
+fn seed_sweeps_write_combined_and_ensemble_tables() {
+    use polars::prelude::*;
+    let d = dir().join("seeds");
+    std::fs::create_dir_all(&d).expect("dir");
+    let file = d.join("p.toml");
+    std::fs::write(
+        &file,
+        "version = 1\nname = \"s\"\n[run]\nn = 1024\nt_end = 30.0\n[run.frames]\nper_decade = 2\n\
+         [sweep]\nseed = [1, 2, 3]\n[[analysis]]\nkind = \"decay\"\nargs = [\"--fit-min\", \"2\"]\n",
+    )
+    .expect("write");
+    let out = d.join("out");
+    pipeline(&file, &out);
+    let read = |p: PathBuf| {
+        ParquetReader::new(std::fs::File::open(&p).expect("table"))
+            .finish()
+            .expect("parquet")
+    };
+    let fits = read(out.join("tables/decay_fits.parquet"));
+    assert_eq!(fits.height(), 3 * 2, "two fits for each of three runs");
+    let seeds: Vec<u64> = fits
+        .column("seed")
+        .expect("seed")
+        .u64()
+        .expect("u64")
+        .into_no_null_iter()
+        .collect();
+    assert_eq!(seeds, vec![1, 1, 2, 2, 3, 3]);
+    let qs = fits
+        .column("quantity")
+        .expect("q")
+        .str()
+        .expect("str")
+        .clone();
+    let q: Vec<String> = (0..qs.len())
+        .map(|k| qs.get(k).unwrap_or("").to_string())
+        .collect();
+    let alpha: Vec<f64> = fits
+        .column("alpha")
+        .expect("alpha")
+        .f64()
+        .expect("f64")
+        .into_no_null_iter()
+        .collect();
+    let v: Vec<f64> = (0..6)
+        .filter(|&k| q[k] == "v_rms")
+        .map(|k| alpha[k])
+        .collect();
+    let mean = v.iter().sum::<f64>() / 3.0;
+    let se = (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 2.0 / 3.0).sqrt();
+    let ens = std::fs::read_to_string(out.join("tables/ensemble.csv")).expect("ensemble");
+    let row = ens
+        .lines()
+        .find(|l| l.starts_with("all,alpha_v_rms,"))
+        .expect("the v_rms row of the one group");
+    let cols: Vec<&str> = row.split(',').collect();
+    let (m, s): (f64, f64) = (cols[2].parse().expect("mean"), cols[3].parse().expect("se"));
+    assert!(
+        (m - mean).abs() < 1e-12 && (s - se).abs() < 1e-12,
+        "{row}: {mean} ± {se}"
+    );
+    assert_eq!(cols[4], "3");
+    let before = std::fs::read(out.join("tables/decay.parquet")).expect("combined");
+    pipeline(&file, &out);
+    assert!(before == std::fs::read(out.join("tables/decay.parquet")).expect("again"));
+    let index = std::fs::read_to_string(out.join("runs/index.csv")).expect("index");
+    assert_eq!(index.lines().count(), 4, "{index}");
+}

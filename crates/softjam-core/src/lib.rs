@@ -17,9 +17,7 @@ pub use geometry::{box_length, species_radii, R_LARGE, R_SMALL};
 pub use neighbour::{NeighbourError, VerletList};
 pub use pbc::PeriodicBox;
 pub use potential::{Harmonic, PairPotential};
-pub use record_types::{
-    Checkpoint, Diagnostics, Observer, ObserverError, StepState, TracerSample,
-};
+pub use record_types::{Checkpoint, Diagnostics, Observer, ObserverError, StepState, TracerSample};
 
 use rayon::iter::ParallelExtend;
 

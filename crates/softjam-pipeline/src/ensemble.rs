@@ -25,7 +25,9 @@ fn read_df(path: &Path) -> Result<DataFrame, FigureError> {
 fn write_df(df: &mut DataFrame, path: &Path) -> Result<(), FigureError> {
     let tmp = path.with_extension("parquet.partial");
     let f = std::fs::File::create(&tmp).map_err(|e| fail(&tmp, e))?;
-    ParquetWriter::new(f).finish(df).map_err(|e| fail(&tmp, e))?;
+    ParquetWriter::new(f)
+        .finish(df)
+        .map_err(|e| fail(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| fail(path, e))
 }
 
@@ -63,10 +65,7 @@ fn run_columns(r: &RunItem, height: usize) -> Vec<Column> {
         Column::new("n".into(), vec![c.n; height]),
         Column::new("phi".into(), vec![c.phi; height]),
         Column::new("seed".into(), vec![c.seed; height]),
-        s(
-            "integrator",
-            format!("{:?}", c.integrator).to_lowercase(),
-        ),
+        s("integrator", format!("{:?}", c.integrator).to_lowercase()),
         Column::new("a".into(), vec![c.a; height]),
         Column::new("tol".into(), vec![c.rkc.tol_for(c.dim); height]),
         Column::new("temperature".into(), vec![c.temperature; height]),
@@ -89,7 +88,11 @@ pub fn combine(
         }
     }
     for kind in kinds {
-        let items: Vec<_> = plan.analyses.iter().filter(|a| a.spec.kind == kind).collect();
+        let items: Vec<_> = plan
+            .analyses
+            .iter()
+            .filter(|a| a.spec.kind == kind)
+            .collect();
         let Some(first) = items.first() else { continue };
         let mut names: Vec<String> = std::fs::read_dir(table_dir(&first.key))
             .map_err(|e| fail(&table_dir(&first.key), e))?
@@ -158,7 +161,9 @@ fn column_f64(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<f64>, Figur
         .cast(&DataType::Float64)
         .map_err(|e| fail(path, e))?;
     let ca = c.f64().map_err(|e| fail(path, e))?.clone();
-    Ok((0..ca.len()).map(|k| ca.get(k).unwrap_or(f64::NAN)).collect())
+    Ok((0..ca.len())
+        .map(|k| ca.get(k).unwrap_or(f64::NAN))
+        .collect())
 }
 
 fn column_str(df: &DataFrame, name: &str, path: &Path) -> Result<Vec<String>, FigureError> {
@@ -317,8 +322,15 @@ pub fn ensemble(
         let (m, se) = mean_stderr(&xs);
         (m, se, xs.len() as u32)
     };
-    let mut c: (Vec<String>, Vec<String>, Vec<f64>, Vec<f64>, Vec<u32>, Vec<f64>, Vec<bool>) =
-        Default::default();
+    let mut c: (
+        Vec<String>,
+        Vec<String>,
+        Vec<f64>,
+        Vec<f64>,
+        Vec<u32>,
+        Vec<f64>,
+        Vec<bool>,
+    ) = Default::default();
     for (g, q) in &keys {
         let (m, se, k) = stats(g, q);
         let z = reference.map_or(f64::NAN, |r| {
@@ -356,7 +368,10 @@ mod tests {
 
     #[test]
     fn groups_drop_the_seed_and_stats_are_the_textbook_ones() {
-        assert_eq!(group_of("variant=rkc,phi=0.9,seed=3"), "variant=rkc,phi=0.9");
+        assert_eq!(
+            group_of("variant=rkc,phi=0.9,seed=3"),
+            "variant=rkc,phi=0.9"
+        );
         assert_eq!(group_of("seed=3"), "all");
         assert_eq!(variant_of("variant=rkc,seed=3"), "rkc");
         let (m, se) = mean_stderr(&[1.0, 2.0, 3.0, 4.0]);

@@ -33,7 +33,11 @@ pub fn group_means(curves: &[(String, Vec<(f64, f64)>)], points: usize) -> Vec<S
     groups
         .into_iter()
         .map(|(g, cs)| {
-            let lo = cs.iter().filter_map(|c| c.first()).map(|p| p.0).fold(0.0, f64::max);
+            let lo = cs
+                .iter()
+                .filter_map(|c| c.first())
+                .map(|p| p.0)
+                .fold(0.0, f64::max);
             let hi = cs
                 .iter()
                 .filter_map(|c| c.last())
@@ -69,7 +73,10 @@ fn curve(path: &Path, x: &str, y: &str) -> Result<Vec<(f64, f64)>, FigureError> 
 pub fn decay(stem: &Path, runs: &[(String, PathBuf)]) -> Result<(), FigureError> {
     let mut cs = Vec::new();
     for (label, dir) in runs {
-        cs.push((label.clone(), curve(&dir.join("decay.parquet"), "t", "v_rms")?));
+        cs.push((
+            label.clone(),
+            curve(&dir.join("decay.parquet"), "t", "v_rms")?,
+        ));
     }
     let s = group_means(&cs, 80);
     save(stem, ONE, |a| {
@@ -92,7 +99,10 @@ pub fn decay(stem: &Path, runs: &[(String, PathBuf)]) -> Result<(), FigureError>
 pub fn l_star(stem: &Path, runs: &[(String, PathBuf)]) -> Result<(), FigureError> {
     let mut cs = Vec::new();
     for (label, dir) in runs {
-        cs.push((label.clone(), curve(&dir.join("l_star.parquet"), "t", "l_star_chi_v")?));
+        cs.push((
+            label.clone(),
+            curve(&dir.join("l_star.parquet"), "t", "l_star_chi_v")?,
+        ));
     }
     let s = group_means(&cs, 30);
     save(stem, ONE, |a| {

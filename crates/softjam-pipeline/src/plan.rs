@@ -448,7 +448,10 @@ impl Pipeline {
             });
         }
         if let Some(r) = &self.ensemble.reference {
-            let groups: Vec<String> = runs.iter().map(|x| crate::ensemble::group_of(&x.label)).collect();
+            let groups: Vec<String> = runs
+                .iter()
+                .map(|x| crate::ensemble::group_of(&x.label))
+                .collect();
             if !groups.contains(r) {
                 return Err(invalid(
                     "ensemble.reference",

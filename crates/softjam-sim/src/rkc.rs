@@ -16,8 +16,7 @@ use crate::system::{permute, System};
 use rayon::prelude::*;
 use softjam_core::fields::{
     euler_move, finish_sums, pair_terms, pair_terms_with_stiffness, take_chunk, take_each,
-    take_stiffness,
-    ForceSums, Moved, ParticleSums, CHUNK,
+    take_stiffness, ForceSums, Moved, PairTotals, ParticleSums, CHUNK,
 };
 use softjam_core::{Harmonic, NeighbourError, Vector};
 
@@ -120,9 +119,7 @@ pub struct StageArrays<const D: usize> {
 
 impl<const D: usize> StageArrays<D> {
     pub fn bytes(&self) -> usize {
-        (self.x0.capacity() + self.f0.capacity() + self.d1.capacity() + self.d2.capacity())
-            * 8
-            * D
+        (self.x0.capacity() + self.f0.capacity() + self.d1.capacity() + self.d2.capacity()) * 8 * D
             + self.img0.capacity() * 4 * D
     }
 
@@ -151,18 +148,28 @@ impl<const D: usize> System<D> {
         softjam_core::stiffness::stiffness_bound(&self.pos, &self.radii, &self.list, &self.bx)
     }
 
-    /// The forces of the current configuration with their sums (kept), and the stiffness
-    /// bound from the same pass.
-    pub fn compute_forces_and_stiffness(&mut self) -> (ForceSums, f64) {
-        self.evaluations += 1;
-        let pair = pair_terms_with_stiffness(
-            &Harmonic,
+    /// The pair half of a force pass at the current positions, with the per-particle stiffness
+    /// sums when `stiff`.
+    fn pair_terms(&mut self, stiff: bool) -> PairTotals {
+        let (p, r, l, b, s) = (
             &self.pos,
             &self.radii,
             &self.list,
             &self.bx,
             &mut self.scratch,
         );
+        if stiff {
+            pair_terms_with_stiffness(&Harmonic, p, r, l, b, s)
+        } else {
+            pair_terms(&Harmonic, p, r, l, b, s)
+        }
+    }
+
+    /// The forces of the current configuration with their sums (kept), and the stiffness
+    /// bound from the same pass.
+    pub fn compute_forces_and_stiffness(&mut self) -> (ForceSums, f64) {
+        self.evaluations += 1;
+        let pair = self.pair_terms(true);
         let scratch = &self.scratch;
         let parts: Vec<(ParticleSums, f64)> = self
             .forces
@@ -269,14 +276,7 @@ impl<const D: usize> System<D> {
     /// out of the pass's buffer: they are never stored.
     fn stage(&mut self, mu: f64, nu: f64, mh: f64, gh: f64) -> Moved {
         self.evaluations += 1;
-        let _ = pair_terms(
-            &Harmonic,
-            &self.pos,
-            &self.radii,
-            &self.list,
-            &self.bx,
-            &mut self.scratch,
-        );
+        let _ = self.pair_terms(false);
         let bx = self.bx;
         let xb = self.list.build_positions();
         let scratch = &self.scratch;
@@ -313,14 +313,7 @@ impl<const D: usize> System<D> {
     /// in the same sweep, reduced in chunk order (same bits for any number of threads).
     fn last_pass(&mut self, h: f64, norm: ErrorNorm) -> (f64, f64) {
         self.evaluations += 1;
-        let pair = pair_terms_with_stiffness(
-            &Harmonic,
-            &self.pos,
-            &self.radii,
-            &self.list,
-            &self.bx,
-            &mut self.scratch,
-        );
+        let pair = self.pair_terms(true);
         let scratch = &self.scratch;
         let st = &self.stages;
         let parts: Vec<(ParticleSums, f64, f64, f64)> = self

@@ -4,7 +4,9 @@
 
 use crate::config::{Plan, Rkc};
 use crate::rkc::{take_step, Controller, Failure};
-use crate::run::{diagnostics, interrupted_summary, Outputs, RunSummary, SimError, Start, StopReason};
+use crate::run::{
+    diagnostics, interrupted_summary, Outputs, RunSummary, SimError, Start, StopReason,
+};
 use crate::schedule::Schedule;
 use crate::system::System;
 use softjam_core::fields::ForceSums;

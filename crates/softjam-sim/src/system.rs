@@ -362,12 +362,7 @@ pub struct Noise {
 fn add_noise<const D: usize>(step: &mut [f64; D], amp: f64, n: Noise, id: u32) {
     let pairs = D.div_ceil(2) as u64;
     for p in 0..pairs {
-        let (g0, g1) = normal_pair(
-            n.seed,
-            n.purpose,
-            n.step,
-            u64::from(id) * pairs + p,
-        );
+        let (g0, g1) = normal_pair(n.seed, n.purpose, n.step, u64::from(id) * pairs + p);
         let a = 2 * p as usize;
         step[a] += amp * g0;
         if a + 1 < D {

@@ -395,7 +395,11 @@ fn fixed_steps_keep_their_length_and_frames_come_at_the_first_step_after() {
     assert_eq!(keep.frames.len(), frames.len());
     for (f, want) in keep.frames.iter().zip(frames.times()) {
         assert_eq!(f.t, f.step as f64 * 0.05, "frame times are step times");
-        assert!(f.t >= want - 1e-9 && f.t < want + 0.05, "{want} taken at {}", f.t);
+        assert!(
+            f.t >= want - 1e-9 && f.t < want + 0.05,
+            "{want} taken at {}",
+            f.t
+        );
     }
 }
 
@@ -468,7 +472,10 @@ fn a_dilute_box_at_temperature_diffuses_freely() {
         / n as f64;
     let want = 2.0 * 2.0 * temperature * t_end;
     let se = want * (2.0 / (2.0 * n as f64)).sqrt();
-    assert!((msd - want).abs() < 4.0 * se, "MSD {msd}, 2dTt = {want} ± {se}");
+    assert!(
+        (msd - want).abs() < 4.0 * se,
+        "MSD {msd}, 2dTt = {want} ± {se}"
+    );
     let (again, _) = with_threads(3, || run_config(c, &frames));
     assert_eq!(again.frames[1].positions, b.positions);
 }

@@ -7,7 +7,9 @@ use softjam_sim::config::{ErrorNorm, IntegratorKind};
 use softjam_sim::init::{configuration, initial_system};
 use softjam_sim::rkc::{beta, Coefficients};
 use softjam_sim::run::Start;
-use softjam_sim::{run, Diagnostics, Observer, ObserverError, RunConfig, Schedule, StopReason, System};
+use softjam_sim::{
+    run, Diagnostics, Observer, ObserverError, RunConfig, Schedule, StopReason, System,
+};
 use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Default)]
@@ -136,7 +138,10 @@ fn stable_up_to_the_bound_on_a_stiff_quadratic_well() {
             let mut sys = System::new(bx, &[[5.0, 5.0], [6.6, 5.0]], &[1.0, 1.4], 0.3)
                 .expect("two particles");
             let (_, rho) = sys.compute_forces_and_stiffness();
-            assert!((rho - sys.stiffness_bound()).abs() < 1e-9, "fused and reference bounds");
+            assert!(
+                (rho - sys.stiffness_bound()).abs() < 1e-9,
+                "fused and reference bounds"
+            );
             assert!((rho - 4.0 / (d * d)).abs() < 1e-9, "ρ bound {rho}");
             let h = frac * beta(stages) / rho;
             let gap = |sys: &System<2>| {
@@ -169,8 +174,14 @@ fn fused_stiffness_bound_equals_the_reference() {
     let (_, one) = with_threads(1, || sys.compute_forces_and_stiffness());
     let (_, three) = with_threads(3, || sys.compute_forces_and_stiffness());
     assert_eq!(one.to_bits(), three.to_bits());
-    assert!(reference >= one && reference - one < 1e-6, "{reference} vs {one}");
-    assert!(one > 4.0, "a jammed packing has particles with several contacts: {one}");
+    assert!(
+        reference >= one && reference - one < 1e-6,
+        "{reference} vs {one}"
+    );
+    assert!(
+        one > 4.0,
+        "a jammed packing has particles with several contacts: {one}"
+    );
 }
 
 /// The two-particle closed form s(t) = s₀ e^{−4t/D²} through the adaptive RKC loop: every
@@ -265,10 +276,21 @@ fn resume_continues_bit_for_bit() {
         stop_after: Some((40, &STOP)),
         ..Keep::default()
     };
-    let s = run(&plan, &mut sys, &frames, &mut [&mut first], &STOP, Start::default())
-        .expect("run");
+    let s = run(
+        &plan,
+        &mut sys,
+        &frames,
+        &mut [&mut first],
+        &STOP,
+        Start::default(),
+    )
+    .expect("run");
     assert_eq!(s.reason, StopReason::Interrupted);
-    let cp = first.checkpoints.last().expect("a checkpoint on interruption").clone();
+    let cp = first
+        .checkpoints
+        .last()
+        .expect("a checkpoint on interruption")
+        .clone();
     let mut sys = System::restore(&cp).expect("restore");
     let mut second = Keep::default();
     let s = run(
@@ -301,7 +323,11 @@ fn an_unmeetable_tolerance_stops_the_run_cleanly() {
     assert_eq!(s.reason, StopReason::ToleranceNotMet);
     assert!(!s.reason.is_success());
     let last = keep.diags.last().expect("a last row");
-    assert!(last.rejected >= 5, "{} rejections before giving up", last.rejected);
+    assert!(
+        last.rejected >= 5,
+        "{} rejections before giving up",
+        last.rejected
+    );
     assert_eq!(last.t, 0.0);
     assert!(s.reason.to_string().contains("rkc.tol"));
 }
