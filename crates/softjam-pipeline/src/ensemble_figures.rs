@@ -69,56 +69,63 @@ fn curve(path: &Path, x: &str, y: &str) -> Result<Vec<(f64, f64)>, FigureError> 
     Ok(v)
 }
 
-/// Ensemble-mean v_rms(t) per group (`ensemble_decay`).
-pub fn decay(stem: &Path, runs: &[(String, PathBuf)]) -> Result<(), FigureError> {
+/// What one ensemble figure plots: `column` against t of each run's `table`, averaged over the
+/// seeds of each group at `points` times.
+struct Mean<'a> {
+    table: &'a str,
+    column: &'a str,
+    title: &'a str,
+    y: &'a str,
+    points: usize,
+    marks: bool,
+}
+
+fn ensemble(stem: &Path, runs: &[(String, PathBuf)], m: Mean<'_>) -> Result<(), FigureError> {
     let mut cs = Vec::new();
     for (label, dir) in runs {
-        cs.push((
-            label.clone(),
-            curve(&dir.join("decay.parquet"), "t", "v_rms")?,
-        ));
+        cs.push((label.clone(), curve(&dir.join(m.table), "t", m.column)?));
     }
-    let s = group_means(&cs, 80);
+    let s = group_means(&cs, m.points);
     save(stem, ONE, |a| {
         lines(
             a,
             &Axes {
-                title: "ensemble-mean v_rms(t)",
+                title: m.title,
                 x: "t",
-                y: "v_rms",
+                y: m.y,
                 log_x: true,
                 log_y: true,
             },
             &s,
-            false,
+            m.marks,
         )
     })
 }
 
+/// Ensemble-mean v_rms(t) per group (`ensemble_decay`).
+pub fn decay(stem: &Path, runs: &[(String, PathBuf)]) -> Result<(), FigureError> {
+    let m = Mean {
+        table: "decay.parquet",
+        column: "v_rms",
+        title: "ensemble-mean v_rms(t)",
+        y: "v_rms",
+        points: 80,
+        marks: false,
+    };
+    ensemble(stem, runs, m)
+}
+
 /// Ensemble-mean l*(t) of χ_v per group (`ensemble_l_star`).
 pub fn l_star(stem: &Path, runs: &[(String, PathBuf)]) -> Result<(), FigureError> {
-    let mut cs = Vec::new();
-    for (label, dir) in runs {
-        cs.push((
-            label.clone(),
-            curve(&dir.join("l_star.parquet"), "t", "l_star_chi_v")?,
-        ));
-    }
-    let s = group_means(&cs, 30);
-    save(stem, ONE, |a| {
-        lines(
-            a,
-            &Axes {
-                title: "ensemble-mean l*(t) of χ_v",
-                x: "t",
-                y: "l*",
-                log_x: true,
-                log_y: true,
-            },
-            &s,
-            true,
-        )
-    })
+    let m = Mean {
+        table: "l_star.parquet",
+        column: "l_star_chi_v",
+        title: "ensemble-mean l*(t) of χ_v",
+        y: "l*",
+        points: 30,
+        marks: true,
+    };
+    ensemble(stem, runs, m)
 }
 
 #[cfg(test)]
