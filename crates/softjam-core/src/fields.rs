@@ -40,6 +40,9 @@ pub struct PairScratch<const D: usize> {
     /// Σ_j 4/D_ij² over the contacts of each particle, as f64 bits, for a pass that asks for
     /// the stiffness bound ([`pair_terms_with_stiffness`]); empty otherwise, zero between passes.
     stiff: Vec<AtomicU64>,
+    /// K·w for the power iteration on the contact stiffness ([`pair_terms_with_stiffness`]),
+    /// as f64 bits like `acc`; empty otherwise, zero between passes.
+    probe: Vec<[AtomicU64; D]>,
     inv_d: Vec<f64>,
     /// Per block of pairs, tile after tile: bit a set when a pair of the block may need the
     /// minimum image in component a (see [`image_masks`]).
@@ -58,6 +61,7 @@ impl<const D: usize> Clone for PairScratch<D> {
         Self {
             acc: zeros(self.acc.len()),
             stiff: (0..self.stiff.len()).map(|_| AtomicU64::new(0)).collect(),
+            probe: zeros(self.probe.len()),
             inv_d: self.inv_d.clone(),
             image: self.image.clone(),
             image_at: self.image_at.clone(),
@@ -78,6 +82,7 @@ impl<const D: usize> PairScratch<D> {
     pub fn bytes(&self) -> usize {
         self.acc.capacity() * 8 * D
             + self.stiff.capacity() * 8
+            + self.probe.capacity() * 8 * D
             + self.inv_d.capacity() * 8
             + self.image.capacity()
             + self.image_at.capacity() * 4
@@ -160,8 +165,13 @@ pub fn pair_terms<const D: usize, P: PairPotential>(
 
 /// [`pair_terms`], and in the same pass per particle Σ_j 4/D_ij² over its contacts, to be
 /// taken out with [`take_stiffness`]: the bound ρ(H) ≤ max_i Σ_j 4/D_ij² of
-/// [`crate::stiffness`], for the cost of a few adds per contact. The sums have the force
-/// pass's fixed order, so the bound is the same for any number of threads.
+/// [`crate::stiffness`], for the cost of a few adds per contact; and the product K·w of the
+/// contact stiffness matrix K = Σ_contacts (2/D_ij²) (e_i − e_j)(e_i − e_j)ᵀ ⊗ r̂r̂ᵀ with
+/// `probe` (one power iteration towards ρ(K) ≥ ρ(H); K drops the tangential terms, which are
+/// negative in contact), to be taken out with [`take_probe`]. The sums have the force pass's
+/// fixed order, so both are the same for any number of threads. Without `bound` the
+/// Gershgorin sums are skipped (they stay zero).
+#[allow(clippy::too_many_arguments)]
 pub fn pair_terms_with_stiffness<const D: usize, P: PairPotential>(
     pot: &P,
     pos: &[Vector<D>],
@@ -169,10 +179,34 @@ pub fn pair_terms_with_stiffness<const D: usize, P: PairPotential>(
     list: &VerletList<D>,
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
+    probe: &[Vector<D>],
+    bound: bool,
 ) -> PairTotals {
     PairTotals(pair_pass_with::<D, P, true>(
-        pot, pos, radii, list, bx, scratch,
+        pot, pos, radii, list, bx, scratch, probe, bound,
     ))
+}
+
+/// Chunk `c`'s K·w out of `scratch` after [`pair_terms_with_stiffness`], leaving those entries
+/// zero: `w` (the chunk's slice of the probe the pass read) is overwritten with `scale`·K·w.
+/// Returns (Σ |w|² before, Σ |K·w|²) over the chunk, in order.
+pub fn take_probe<const D: usize>(
+    scratch: &PairScratch<D>,
+    c: usize,
+    w: &mut [Vector<D>],
+    scale: f64,
+) -> (f64, f64) {
+    let (mut old2, mut new2) = (0.0f64, 0.0f64);
+    for (x, a) in w.iter_mut().zip(&scratch.probe[c * CHUNK..]) {
+        for k in 0..D {
+            let u = f64::from_bits(a[k].load(Relaxed));
+            a[k].store(0, Relaxed);
+            old2 += x[k] * x[k];
+            new2 += u * u;
+            x[k] = scale * u;
+        }
+    }
+    (old2, new2)
 }
 
 /// The largest per-particle stiffness sum of chunk `c` after [`pair_terms_with_stiffness`],
@@ -393,11 +427,13 @@ fn pair_pass<const D: usize, P: PairPotential>(
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
 ) -> Vec<(f64, u64)> {
-    pair_pass_with::<D, P, false>(pot, pos, radii, list, bx, scratch)
+    pair_pass_with::<D, P, false>(pot, pos, radii, list, bx, scratch, &[], false)
 }
 
 /// The pair pass; with `STIFF` each contact also adds 4/D_ij² to both particles' entries of
-/// `scratch.stiff` (a contact is a pair with a positive force term, r < D_ij).
+/// `scratch.stiff` (a contact is a pair with a positive force term, r < D_ij) and its block
+/// of K·probe to `scratch.probe` (the first only with `bound`).
+#[allow(clippy::too_many_arguments)]
 fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
     pot: &P,
     pos: &[Vector<D>],
@@ -405,6 +441,8 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
     list: &VerletList<D>,
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
+    probe: &[Vector<D>],
+    bound: bool,
 ) -> Vec<(f64, u64)> {
     let n = pos.len();
     let radii = &radii[..n];
@@ -414,6 +452,10 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
     if STIFF && scratch.stiff.len() != n {
         scratch.stiff = (0..n).into_par_iter().map(|_| AtomicU64::new(0)).collect();
     }
+    if STIFF && scratch.probe.len() != n {
+        scratch.probe = zeros(n);
+    }
+    assert!(!STIFF || probe.len() == n, "one probe entry per particle");
     if scratch.derived_from != Some(list.generation()) {
         fill_inverse_diameters(radii, list, &mut scratch.inv_d);
         image_masks(list, bx, scratch);
@@ -423,7 +465,7 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
     let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
     let inv_d = &scratch.inv_d;
     let (acc, image, image_at) = (&scratch.acc[..n], &scratch.image, &scratch.image_at);
-    let stiff = &scratch.stiff;
+    let (stiff, kw) = (&scratch.stiff, &scratch.probe);
     let mut sums = Vec::with_capacity(tiles.count());
     for p in (0..PHASES).filter(|&p| !tiles.phase(p).is_empty()) {
         let phase: Vec<(f64, u64)> = tiles
@@ -432,6 +474,7 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
             .map(|t| {
                 let mut lanes = Lanes::default();
                 let mut r2 = [0.0f64; BLOCK];
+                let mut dist2 = [0.0f64; BLOCK];
                 let mut d = [[0.0f64; D]; BLOCK];
                 let masks = &image[image_at[t] as usize..image_at[t + 1] as usize];
                 for (&mask, block) in masks.iter().zip(tile_blocks(list, t)) {
@@ -446,10 +489,17 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
                         1 => v.fill::<1>(bx, pos, ends),
                         _ => v.fill::<ALL>(bx, pos, ends),
                     }
+                    if STIFF {
+                        dist2[..len].copy_from_slice(&r2[..len]);
+                    }
                     pot.batch(&mut r2[..len], &inv_d[block.clone()], &mut lanes);
                     scatter(acc, ends, &d[..len], &r2[..len]);
                     if STIFF {
-                        scatter_stiffness(stiff, ends, &r2[..len], &inv_d[block]);
+                        if bound {
+                            scatter_bound(stiff, ends, &r2[..len], &inv_d[block.clone()]);
+                        }
+                        let terms = (&r2[..len], &dist2[..len], &inv_d[block]);
+                        scatter_probe(kw, probe, ends, &d[..len], terms);
                     }
                 }
                 lanes.total()
@@ -480,7 +530,7 @@ fn scatter<const D: usize>(
 
 /// k_i += 4/D² and k_j += 4/D² for each pair of a block in contact (force term > 0).
 #[inline(always)]
-fn scatter_stiffness(
+fn scatter_bound(
     stiff: &[AtomicU64],
     (firsts, seconds): (&[u32], &[u32]),
     terms: &[f64],
@@ -492,6 +542,35 @@ fn scatter_stiffness(
             for p in [i, j] {
                 let s = &stiff[p as usize];
                 s.store((f64::from_bits(s.load(Relaxed)) + k).to_bits(), Relaxed);
+            }
+        }
+    }
+}
+
+/// (K·w)_i += y and (K·w)_j −= y with y = (2/D²) (r̂·(w_i − w_j)) r̂ for each pair of a block
+/// in contact (force term > 0), in order.
+#[inline(always)]
+fn scatter_probe<const D: usize>(
+    kw: &[[AtomicU64; D]],
+    w: &[Vector<D>],
+    (firsts, seconds): (&[u32], &[u32]),
+    d: &[Vector<D>],
+    (terms, r2, inv_d): (&[f64], &[f64], &[f64]),
+) {
+    for k in 0..terms.len() {
+        if terms[k] > 0.0 {
+            let (i, j) = (firsts[k] as usize, seconds[k] as usize);
+            let inv = inv_d[k];
+            let mut proj = 0.0;
+            for a in 0..D {
+                proj += d[k][a] * (w[i][a] - w[j][a]);
+            }
+            let c = 2.0 * inv * inv * proj / r2[k];
+            let (ui, uj) = (&kw[i], &kw[j]);
+            for a in 0..D {
+                let y = c * d[k][a];
+                ui[a].store((f64::from_bits(ui[a].load(Relaxed)) + y).to_bits(), Relaxed);
+                uj[a].store((f64::from_bits(uj[a].load(Relaxed)) - y).to_bits(), Relaxed);
             }
         }
     }

@@ -45,6 +45,10 @@ pub struct StepState {
     pub stages: u32,
     pub rejected: u64,
     pub error: f64,
+    /// The stabilized integrator's power iteration on the contact stiffness: its last estimate
+    /// of ρ and the iterations since its start (the vector is [`Checkpoint::probe`]).
+    pub probe_rho: f64,
+    pub probe_iterations: u32,
 }
 
 impl Default for StepState {
@@ -56,6 +60,8 @@ impl Default for StepState {
             stages: 0,
             rejected: 0,
             error: f64::NAN,
+            probe_rho: 0.0,
+            probe_iterations: 0,
         }
     }
 }
@@ -81,6 +87,9 @@ pub struct Checkpoint<const D: usize> {
     /// the error estimate; RKC: those of this configuration). Empty in older recordings.
     pub forces: Vec<Vector<D>>,
     pub step_state: StepState,
+    /// The stabilized integrator's power-iteration vector, internal order (empty for Euler and
+    /// in older recordings).
+    pub probe: Vec<Vector<D>>,
 }
 
 /// The tracer particles and every particle within `radius` of one of them at one step, in

@@ -415,3 +415,84 @@ fn cell_order_does_not_depend_on_the_thread_count() {
     assert_eq!(one, order(3));
     assert_eq!(one, order(8));
 }
+
+/// K·w as the force pass forms it (the power iteration of the stabilized integrator): the
+/// contact stiffness matrix K = Σ_contacts (2/D²)(e_i − e_j)(e_i − e_j)ᵀ ⊗ r̂r̂ᵀ applied to w,
+/// against the sum over every pair in contact by brute force; the same bits on 1 and 3
+/// threads; and zero for a uniform translation (K is a Laplacian: moving every particle
+/// alike stretches no contact).
+fn contact_stiffness_times_vector<const D: usize>(n: usize, phi: f64) {
+    use softjam_core::fields::{pair_terms_with_stiffness, take_probe, PairScratch, CHUNK};
+    let (pos, radii, bx) = cell_ordered_config::<D>(n, phi, 5);
+    let l = list(&pos, &radii, &bx, 0.3);
+    let w: Vec<Vector<D>> = (0..n)
+        .map(|i| {
+            std::array::from_fn(|a| {
+                uniform(9, Purpose::InitialPosition, 1, (i * D + a) as u64) - 0.5
+            })
+        })
+        .collect();
+    let kernel = |w: &[Vector<D>]| {
+        let mut scratch = PairScratch::<D>::default();
+        pair_terms_with_stiffness(&Harmonic, &pos, &radii, &l, &bx, &mut scratch, w, false);
+        let mut out = w.to_vec();
+        for (c, chunk) in out.chunks_mut(CHUNK).enumerate() {
+            take_probe(&scratch, c, chunk, 1.0);
+        }
+        out
+    };
+    let mut reference = vec![[0.0; D]; n];
+    for i in 0..n {
+        for j in i + 1..n {
+            let d = bx.delta(&pos[i], &pos[j]);
+            let r2 = softjam_core::dot(&d, &d);
+            let dij = radii[i] + radii[j];
+            if r2 < dij * dij {
+                let proj: f64 = (0..D).map(|a| d[a] * (w[i][a] - w[j][a])).sum();
+                for a in 0..D {
+                    let y = 2.0 / (dij * dij) * proj / r2 * d[a];
+                    reference[i][a] += y;
+                    reference[j][a] -= y;
+                }
+            }
+        }
+    }
+    let one = with_threads(1, || kernel(&w));
+    let three = with_threads(3, || kernel(&w));
+    let scale = reference
+        .iter()
+        .flatten()
+        .fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(
+        scale > 0.1,
+        "a dense packing has contacts: max |K·w| {scale}"
+    );
+    for i in 0..n {
+        for a in 0..D {
+            assert_eq!(
+                one[i][a].to_bits(),
+                three[i][a].to_bits(),
+                "threads, particle {i}"
+            );
+            assert!(
+                (one[i][a] - reference[i][a]).abs() <= 1e-12 * scale,
+                "particle {i}: {} vs brute force {}",
+                one[i][a],
+                reference[i][a]
+            );
+        }
+    }
+    let shift = kernel(&vec![[0.25; D]; n]);
+    let most = shift.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(most < 1e-12, "a translation: max |K·w| {most}");
+}
+
+#[test]
+fn contact_stiffness_times_vector_2d() {
+    contact_stiffness_times_vector::<2>(1500, 0.9);
+}
+
+#[test]
+fn contact_stiffness_times_vector_3d() {
+    contact_stiffness_times_vector::<3>(1500, 0.7);
+}

@@ -356,7 +356,10 @@ impl Pipeline {
         let mut runs = Vec::new();
         for (label, c) in configs {
             let toml = c.to_toml();
-            let key = hash(&["run", &toml, &softjam_schema::FORMAT_VERSION.to_string()]);
+            let format = softjam_schema::FORMAT_VERSION.to_string();
+            let mut parts = vec!["run", toml.as_str(), format.as_str()];
+            parts.extend(softjam_sim::numerics_revision(c.integrator));
+            let key = hash(&parts);
             let label = if label.is_empty() {
                 "base".to_string()
             } else {

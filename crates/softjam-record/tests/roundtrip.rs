@@ -184,7 +184,10 @@ fn checkpoints_round_trip() {
             stages: 12,
             rejected: 1,
             error: 3.5e-4,
+            probe_rho: 2.75,
+            probe_iterations: 31,
         },
+        probe: vec![[0.5, -0.25], [1e-3, 0.0], [-0.1, 0.2], [0.0, 7.0]],
     };
     r.checkpoint(&cp).expect("checkpoint");
     r.finish().expect("finish");

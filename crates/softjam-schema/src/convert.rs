@@ -149,6 +149,9 @@ pub fn checkpoint_to_wire<const D: usize>(c: &softjam_core::Checkpoint<D>) -> wi
         step_stages: c.step_state.stages,
         step_rejected: c.step_state.rejected,
         step_error: (!c.step_state.error.is_nan()).then_some(c.step_state.error),
+        probe: flatten(&c.probe),
+        probe_rho: c.step_state.probe_rho,
+        probe_iterations: c.step_state.probe_iterations,
     }
 }
 
@@ -194,6 +197,13 @@ pub fn checkpoint_from_wire<const D: usize>(
             stages: w.step_stages,
             rejected: w.step_rejected,
             error: w.step_error.unwrap_or(f64::NAN),
+            probe_rho: w.probe_rho,
+            probe_iterations: w.probe_iterations,
+        },
+        probe: if w.probe.is_empty() {
+            Vec::new()
+        } else {
+            unflatten("checkpoint probe", &w.probe, n)?
         },
     })
 }

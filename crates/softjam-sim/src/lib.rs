@@ -13,4 +13,16 @@ pub mod system;
 pub use config::{ConfigError, ErrorNorm, InitKind, IntegratorKind, Plan, RunConfig, TimeStep};
 pub use run::{run, Diagnostics, Observer, ObserverError, RunSummary, SimError, StopReason};
 pub use schedule::Schedule;
+
+/// The revision of an integrator's numbers: raised whenever a change makes a run of the same
+/// configuration produce different bits, so that caches keyed on the configuration (the
+/// pipeline's) rerun it. None for the first revision, which older keys were made without.
+/// RKC 2: the stage count from the power-iteration estimate of ρ instead of the Gershgorin
+/// bound alone.
+pub fn numerics_revision(integrator: IntegratorKind) -> Option<&'static str> {
+    match integrator {
+        IntegratorKind::Euler => None,
+        IntegratorKind::Rkc => Some("rkc-2"),
+    }
+}
 pub use system::System;

@@ -16,7 +16,7 @@ use crate::system::{permute, System};
 use rayon::prelude::*;
 use softjam_core::fields::{
     euler_move, finish_sums, pair_terms, pair_terms_with_stiffness, take_chunk, take_each,
-    take_stiffness, ForceSums, Moved, PairTotals, ParticleSums, CHUNK,
+    take_probe, take_stiffness, ForceSums, Moved, PairTotals, ParticleSums, CHUNK,
 };
 use softjam_core::{Harmonic, NeighbourError, Vector};
 
@@ -26,6 +26,16 @@ const EPS: f64 = 2.0 / 13.0;
 /// The stage count is chosen so that β(s) ≥ STAGE_MARGIN · h·ρ: the bound on ρ is for the
 /// configuration at the step's start, and contacts made during the step can raise it a little.
 pub const STAGE_MARGIN: f64 = 1.05;
+
+/// The power-iteration estimate of ρ is used, times PROBE_SAFETY, once it has had
+/// PROBE_WARMUP iterations (one per step) from its start; before that the Gershgorin bound
+/// is (and is only formed then: the estimate is below ρ(K), itself below the bound, so the
+/// bound would cap it only by the last 20 %). The Rayleigh-type estimate |K·w|/|w| approaches ρ(K) from
+/// below; on aging packings in d = 2 it reaches 0.95 ρ(K) within 20 iterations from the fixed
+/// start, and ρ(K) is about 0.43 of the Gershgorin bound there (2.58 against 6.0). The
+/// factor 1.2 is the RKC authors' margin on their own power-iteration estimate.
+pub const PROBE_SAFETY: f64 = 1.2;
+pub const PROBE_WARMUP: u32 = 20;
 
 /// The coefficients of the s-stage method: Y_1 = y + μ̃_1 h F(y), and for j ≥ 2
 /// Y_j = (1 − μ_j − ν_j) y + μ_j Y_{j−1} + ν_j Y_{j−2} + μ̃_j h F(Y_{j−1}) + γ̃_j h F(y).
@@ -115,16 +125,31 @@ pub struct StageArrays<const D: usize> {
     d1: Vec<Vector<D>>,
     d2: Vec<Vector<D>>,
     sums0: ForceSums,
+    /// The power-iteration vector w for ρ(K) (empty until the first stiffness pass, and after a
+    /// pass that found no contacts or lost the vector to a blown-up attempt), with its last
+    /// estimate |K·w|/|w| and the iterations since it was started.
+    pub(crate) probe: Vec<Vector<D>>,
+    pub(crate) probe_rho: f64,
+    pub(crate) probe_iterations: u32,
 }
 
 impl<const D: usize> StageArrays<D> {
     pub fn bytes(&self) -> usize {
-        (self.x0.capacity() + self.f0.capacity() + self.d1.capacity() + self.d2.capacity()) * 8 * D
+        (self.x0.capacity()
+            + self.f0.capacity()
+            + self.d1.capacity()
+            + self.d2.capacity()
+            + self.probe.capacity())
+            * 8
+            * D
             + self.img0.capacity() * 4 * D
     }
 
     /// Follows a re-sort of the particles (a list rebuild between stages).
     pub fn permute(&mut self, order: &[u32]) {
+        if !self.probe.is_empty() {
+            permute(&mut self.probe, order);
+        }
         if self.x0.is_empty() {
             return;
         }
@@ -133,6 +158,46 @@ impl<const D: usize> StageArrays<D> {
         permute(&mut self.f0, order);
         permute(&mut self.d1, order);
         permute(&mut self.d2, order);
+    }
+
+    /// A fixed, thread-independent start for the power iteration when there is none: a
+    /// low-discrepancy pattern over the internal slots, which has a component along every mode
+    /// that matters in practice.
+    fn ensure_probe(&mut self, n: usize) {
+        if self.probe.len() == n {
+            return;
+        }
+        const PHI: f64 = 0.618_033_988_749_894_8;
+        self.probe = (0..n)
+            .map(|i| std::array::from_fn(|a| ((i * D + a) as f64 * PHI).fract() - 0.5))
+            .collect();
+        self.probe_rho = 0.0;
+        self.probe_iterations = 0;
+    }
+
+    fn warm(&self) -> bool {
+        self.probe_iterations >= PROBE_WARMUP && self.probe_rho > 0.0
+    }
+
+    fn rho_for_stages(&self, bound: f64) -> f64 {
+        if self.warm() {
+            PROBE_SAFETY * self.probe_rho
+        } else {
+            bound
+        }
+    }
+
+    /// After a pass that overwrote the probe with `scale`·K·w: the new estimate from
+    /// Σ|w|² and Σ|K·w|², or a fresh start when the vector is gone.
+    fn probe_done(&mut self, old2: f64, new2: f64) {
+        if old2 > 0.0 && new2 > 0.0 && new2.is_finite() {
+            self.probe_rho = (new2 / old2).sqrt();
+            self.probe_iterations = self.probe_iterations.saturating_add(1);
+        } else {
+            self.probe.clear();
+            self.probe_rho = 0.0;
+            self.probe_iterations = 0;
+        }
     }
 }
 
@@ -148,9 +213,9 @@ impl<const D: usize> System<D> {
         softjam_core::stiffness::stiffness_bound(&self.pos, &self.radii, &self.list, &self.bx)
     }
 
-    /// The pair half of a force pass at the current positions, with the per-particle stiffness
-    /// sums when `stiff`.
-    fn pair_terms(&mut self, stiff: bool) -> PairTotals {
+    /// The pair half of a force pass at the current positions; with `stiff`, K·w for the power
+    /// iteration too, and the Gershgorin sums when `bound`.
+    fn pair_terms(&mut self, stiff: bool, bound: bool) -> PairTotals {
         let (p, r, l, b, s) = (
             &self.pos,
             &self.radii,
@@ -159,31 +224,50 @@ impl<const D: usize> System<D> {
             &mut self.scratch,
         );
         if stiff {
-            pair_terms_with_stiffness(&Harmonic, p, r, l, b, s)
+            self.stages.ensure_probe(p.len());
+            pair_terms_with_stiffness(&Harmonic, p, r, l, b, s, &self.stages.probe, bound)
         } else {
             pair_terms(&Harmonic, p, r, l, b, s)
         }
     }
 
-    /// The forces of the current configuration with their sums (kept), and the stiffness
-    /// bound from the same pass.
+    /// The forces of the current configuration with their sums (kept), and the Gershgorin
+    /// bound on ρ from the same pass (for the stage count, [`Self::rho_for_stages`]). The power iteration
+    /// does not advance here: this pass repeats, at the start of a run or a resumed run, the
+    /// last pass of the step before, and a resumed run must continue bit for bit.
     pub fn compute_forces_and_stiffness(&mut self) -> (ForceSums, f64) {
         self.evaluations += 1;
-        let pair = self.pair_terms(true);
+        let pair = self.pair_terms(true, true);
         let scratch = &self.scratch;
+        let probe = &self.stages.probe;
         let parts: Vec<(ParticleSums, f64)> = self
             .forces
             .par_chunks_mut(CHUNK)
+            .zip(probe.par_chunks(CHUNK))
             .enumerate()
-            .map(|(k, fs)| {
+            .map(|(k, (fs, w))| {
                 let sums = take_chunk(scratch, k, fs);
+                let mut unchanged = w.to_vec();
+                take_probe(scratch, k, &mut unchanged, 1.0);
                 (sums, take_stiffness(scratch, k, fs.len()))
             })
             .collect();
         let chunks: Vec<ParticleSums> = parts.iter().map(|p| p.0).collect();
         self.sums = finish_sums(&pair, &chunks);
-        let rho = parts.iter().fold(0.0f64, |m, p| m.max(p.1));
-        (self.sums, rho)
+        let bound = parts.iter().fold(0.0f64, |m, p| m.max(p.1));
+        (self.sums, bound)
+    }
+
+    /// The ρ the stage count uses, given the Gershgorin bound `bound` of this configuration:
+    /// PROBE_SAFETY times the power-iteration estimate once that has had PROBE_WARMUP
+    /// iterations, the bound before.
+    pub fn rho_for_stages(&self, bound: f64) -> f64 {
+        self.stages.rho_for_stages(bound)
+    }
+
+    /// The power iteration's last estimate |K·w|/|w| of ρ(K) and its iterations so far.
+    pub fn stiffness_estimate(&self) -> (f64, u32) {
+        (self.stages.probe_rho, self.stages.probe_iterations)
     }
 
     /// Takes the current configuration, its forces and sums (which must be those of this
@@ -215,7 +299,7 @@ impl<const D: usize> System<D> {
     /// (the particles must be at that start). Leaves the particles at y_{n+1} with F(y_{n+1})
     /// and its sums, and returns the error estimate
     /// (1/15)[12(y_n − y_{n+1}) + 6h(F(y_n) + F(y_{n+1}))] reduced over particles by `norm`
-    /// (units of R_s), with the stiffness bound at y_{n+1}.
+    /// (units of R_s), with the ρ for the next stage count at y_{n+1}.
     ///
     /// Each stage's force pass takes its forces out chunk by chunk and, in the same sweep,
     /// forms the next stage and moves the particles there (x += d_j − d_{j−1}), so a stage
@@ -276,7 +360,7 @@ impl<const D: usize> System<D> {
     /// out of the pass's buffer: they are never stored.
     fn stage(&mut self, mu: f64, nu: f64, mh: f64, gh: f64) -> Moved {
         self.evaluations += 1;
-        let _ = self.pair_terms(false);
+        let _ = self.pair_terms(false, false);
         let bx = self.bx;
         let xb = self.list.build_positions();
         let scratch = &self.scratch;
@@ -309,20 +393,29 @@ impl<const D: usize> System<D> {
         moved
     }
 
-    /// The force pass at Y_s = y_{n+1}, its sums, the stiffness bound, and the error estimate
-    /// in the same sweep, reduced in chunk order (same bits for any number of threads).
+    /// The force pass at Y_s = y_{n+1}, its sums, the ρ for the next step's stage count (one
+    /// more power iteration, against the Gershgorin bound), and the error estimate in the same
+    /// sweep, reduced in chunk order (same bits for any number of threads).
     fn last_pass(&mut self, h: f64, norm: ErrorNorm) -> (f64, f64) {
         self.evaluations += 1;
-        let pair = self.pair_terms(true);
+        let need_bound = !self.stages.warm();
+        let pair = self.pair_terms(true, need_bound);
         let scratch = &self.scratch;
-        let st = &self.stages;
-        let parts: Vec<(ParticleSums, f64, f64, f64)> = self
+        let st = &mut self.stages;
+        // Scaled by the last estimate so that |w| stays near its start over any number of steps.
+        let scale = if st.probe_rho > 0.0 {
+            1.0 / st.probe_rho
+        } else {
+            1.0
+        };
+        let parts: Vec<(ParticleSums, f64, f64, f64, (f64, f64))> = self
             .forces
             .par_chunks_mut(CHUNK)
             .zip(st.d1.par_chunks(CHUNK))
             .zip(st.f0.par_chunks(CHUNK))
+            .zip(st.probe.par_chunks_mut(CHUNK))
             .enumerate()
-            .map(|(k, ((fs, d), f0))| {
+            .map(|(k, (((fs, d), f0), w))| {
                 let sums = take_chunk(scratch, k, fs);
                 let (mut sum, mut max) = (0.0f64, 0.0f64);
                 for ((f1, d), f0) in fs.iter().zip(d).zip(f0) {
@@ -335,22 +428,27 @@ impl<const D: usize> System<D> {
                     // NaN must win, so that a step that blew up is rejected.
                     max = if e2 > max || e2.is_nan() { e2 } else { max };
                 }
-                (sums, sum, max, take_stiffness(scratch, k, fs.len()))
+                let probe = take_probe(scratch, k, w, scale);
+                (sums, sum, max, take_stiffness(scratch, k, fs.len()), probe)
             })
             .collect();
         let chunks: Vec<ParticleSums> = parts.iter().map(|p| p.0).collect();
         self.sums = finish_sums(&pair, &chunks);
-        let (mut sum, mut max, mut rho) = (0.0f64, 0.0f64, 0.0f64);
-        for &(_, s, m, k) in &parts {
+        let (mut sum, mut max, mut bound) = (0.0f64, 0.0f64, 0.0f64);
+        let (mut old2, mut new2) = (0.0f64, 0.0f64);
+        for &(_, s, m, k, (o, n)) in &parts {
             sum += s;
             max = if m > max || m.is_nan() { m } else { max };
-            rho = rho.max(k);
+            bound = bound.max(k);
+            old2 += o;
+            new2 += n;
         }
+        st.probe_done(old2, new2);
         let err = match norm {
             ErrorNorm::Max => max.sqrt(),
             ErrorNorm::Rms => (sum / self.pos.len().max(1) as f64).sqrt(),
         };
-        (err, rho)
+        (err, st.rho_for_stages(bound))
     }
 }
 
@@ -387,7 +485,7 @@ pub struct Taken {
     pub error: f64,
     /// Whether the step was cut to land on `target`.
     pub landed: bool,
-    /// The stiffness bound at the new configuration.
+    /// The ρ for the stage count at the new configuration.
     pub rho: f64,
 }
 

@@ -1,5 +1,5 @@
 //! The run loop of the stabilized integrator: every step lands exactly on the frame times and
-//! t_end, the stage count follows the stiffness bound of the step's start, and rejected
+//! t_end, the stage count follows the stiffness of the step's start (rkc::PROBE_SAFETY), and rejected
 //! attempts are retried with a shorter step.
 
 use crate::config::{Plan, Rkc};
@@ -36,7 +36,8 @@ pub(crate) fn run<const D: usize>(
     };
     // The forces of this configuration (a checkpoint's are the same numbers: forces depend on
     // the positions and the list alone).
-    let (mut sums, mut rho) = sys.compute_forces_and_stiffness();
+    let (mut sums, bound) = sys.compute_forces_and_stiffness();
+    let mut rho = sys.rho_for_stages(bound);
     loop {
         let interrupted = stop.load(Ordering::Relaxed);
         let state = StepState {

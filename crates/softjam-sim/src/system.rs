@@ -298,7 +298,12 @@ impl<const D: usize> System<D> {
             builds: self.list.builds(),
             previous,
             forces: self.forces.clone(),
-            step_state,
+            step_state: StepState {
+                probe_rho: self.stages.probe_rho,
+                probe_iterations: self.stages.probe_iterations,
+                ..step_state
+            },
+            probe: self.stages.probe.clone(),
         }
     }
 
@@ -324,6 +329,11 @@ impl<const D: usize> System<D> {
             stages: Default::default(),
             evaluations: 0,
         };
+        if c.probe.len() == n {
+            s.stages.probe = c.probe.clone();
+            s.stages.probe_rho = c.step_state.probe_rho;
+            s.stages.probe_iterations = c.step_state.probe_iterations;
+        }
         if c.forces.len() == n {
             s.forces = c.forces.clone();
         } else {

@@ -331,3 +331,75 @@ fn an_unmeetable_tolerance_stops_the_run_cleanly() {
     assert_eq!(last.t, 0.0);
     assert!(s.reason.to_string().contains("rkc.tol"));
 }
+
+/// λ_max of the contact stiffness matrix K (normal parts of the contacts, 2/D² each) by a long
+/// power iteration from a fixed start, independent of the integrator's.
+fn largest_contact_eigenvalue(sys: &System<2>, iterations: usize) -> f64 {
+    let (pos, radii, bx) = (sys.positions(), sys.radii(), sys.box_());
+    let mut contacts = Vec::new();
+    for i in 0..pos.len() {
+        for &j in sys.list().half_neighbours(i) {
+            let j = j as usize;
+            let d = bx.delta(&pos[i], &pos[j]);
+            let r2 = d[0] * d[0] + d[1] * d[1];
+            let dij = radii[i] + radii[j];
+            if r2 < dij * dij {
+                let r = r2.sqrt();
+                contacts.push((i, j, [d[0] / r, d[1] / r], 2.0 / (dij * dij)));
+            }
+        }
+    }
+    let mut v: Vec<[f64; 2]> = (0..pos.len())
+        .map(|i| [((i * 7 % 13) as f64) - 6.0, ((i * 5 % 11) as f64) - 5.0])
+        .collect();
+    let mut lambda = 0.0;
+    for _ in 0..iterations {
+        let mut w = vec![[0.0; 2]; v.len()];
+        for &(i, j, n, k) in &contacts {
+            let p = k * (n[0] * (v[i][0] - v[j][0]) + n[1] * (v[i][1] - v[j][1]));
+            for a in 0..2 {
+                w[i][a] += p * n[a];
+                w[j][a] -= p * n[a];
+            }
+        }
+        let vv: f64 = v.iter().map(|x| x[0] * x[0] + x[1] * x[1]).sum();
+        let ww: f64 = w.iter().map(|x| x[0] * x[0] + x[1] * x[1]).sum();
+        lambda = (ww / vv).sqrt();
+        let norm = ww.sqrt();
+        v = w.iter().map(|x| [x[0] / norm, x[1] / norm]).collect();
+    }
+    lambda
+}
+
+/// The stage count's ρ: the power iteration carried from step to step (one iteration in each
+/// step's last force pass) tracks the largest eigenvalue of the contact stiffness matrix on an
+/// aging packing, so the stages follow ρ itself rather than the Gershgorin bound, which is
+/// more than twice as large there; with its safety factor it still covers ρ.
+#[test]
+fn stage_count_follows_the_largest_stiffness_eigenvalue() {
+    let (keep, _, mut sys) = go(rkc_config(4096, 300.0, 1e-3, 3), &Schedule::default());
+    let (estimate, iterations) = sys.stiffness_estimate();
+    assert!(
+        iterations as usize + 1 >= keep.diags.len(),
+        "one iteration a step"
+    );
+    let (_, bound) = sys.compute_forces_and_stiffness();
+    let lambda = largest_contact_eigenvalue(&sys, 3000);
+    // From below (one iteration a step behind a matrix that changes), and close.
+    assert!(
+        estimate <= 1.001 * lambda && estimate > 0.85 * lambda,
+        "estimate {estimate} against λ_max(K) = {lambda}"
+    );
+    let rho = sys.rho_for_stages(bound);
+    assert!(
+        rho >= lambda && rho <= bound,
+        "ρ used {rho}, λ_max {lambda}, bound {bound}"
+    );
+    assert!(
+        lambda < 0.6 * bound,
+        "λ_max {lambda} against the bound {bound}"
+    );
+    // The rows report the ρ the next step's stages came from.
+    let last = keep.diags.last().expect("rows");
+    assert_eq!(last.rho.to_bits(), rho.to_bits());
+}
