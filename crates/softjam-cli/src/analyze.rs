@@ -641,7 +641,16 @@ pub struct MsdArgs {
     pub waiting: Vec<f64>,
 }
 
+/// These analyses choose their own frames: a `--times` would be dropped, so it is refused.
+fn refuse_times(common: &Common, analysis: &str, instead: &str) -> Result<()> {
+    if !common.times.is_empty() {
+        bail!("`--times` does not apply to {analysis}: its frames are chosen by {instead}");
+    }
+    Ok(())
+}
+
 pub fn msd(a: &MsdArgs) -> Result<()> {
+    refuse_times(&a.common, "msd", "`--waiting` (and every later frame)")?;
     let mut common = a.common.clone();
     common.times.clear();
     let ctx = Ctx::open(&common, "msd", &[("waiting", format!("{:?}", a.waiting))])?;
@@ -713,6 +722,7 @@ pub struct DisplacementArgs {
 }
 
 pub fn displacements(a: &DisplacementArgs) -> Result<()> {
+    refuse_times(&a.common, "displacements", "`--from` and `--to`")?;
     let mut common = a.common.clone();
     common.times = vec![a.from, a.to];
     let ctx = Ctx::open(
@@ -815,6 +825,7 @@ pub fn intermittency(a: &IntermittencyArgs) -> Result<()> {
     if !(a.width > 0.0) {
         bail!("invalid `width` = {}: must be positive", a.width);
     }
+    refuse_times(&a.common, "intermittency", "`--at`")?;
     let mut common = a.common.clone();
     common.times = a.at.map(|t| vec![t]).unwrap_or_default();
     let mut ctx = Ctx::open(
@@ -966,13 +977,21 @@ pub fn all(c: &Common) -> Result<()> {
         fit_max: None,
         method: "auto".into(),
     })?;
+    // msd and intermittency choose their own frames; `--times` is for the others.
+    let own = Common {
+        times: Vec::new(),
+        ..c.clone()
+    };
+    if !c.times.is_empty() {
+        println!("msd, intermittency: `--times` does not apply, they choose their own frames");
+    }
     msd(&MsdArgs {
-        common: c.clone(),
+        common: own.clone(),
         waiting: Vec::new(),
     })?;
     if has_tracers {
         intermittency(&IntermittencyArgs {
-            common: c.clone(),
+            common: own,
             at: None,
             width: 0.2,
             radius: 3.0,

@@ -68,8 +68,43 @@ pub fn out_dir(plan: &Plan, out: Option<&Path>) -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("results").join(&plan.name))
 }
 
+/// Parses an analysis's `args` as `softjam-analyze <kind>` would, so that a typo fails before
+/// any simulation starts rather than after all of them.
+fn check_analysis_args(kind: &str, args: &[String]) -> Result<()> {
+    use crate::analyze::*;
+    use clap::{Args, Parser};
+    #[derive(Parser)]
+    struct One<T: Args> {
+        #[command(flatten)]
+        inner: T,
+    }
+    fn parse<T: Args>(kind: &str, args: &[String]) -> Result<()> {
+        let argv = [kind, "recording.mcap"]
+            .into_iter()
+            .map(String::from)
+            .chain(args.iter().cloned());
+        One::<T>::try_parse_from(argv)
+            .map(|_| ())
+            .map_err(|e| anyhow::anyhow!("analysis `{kind}` args {args:?}: {e}"))
+    }
+    match kind {
+        "decay" => parse::<DecayArgs>(kind, args),
+        "speeds" => parse::<SpeedsArgs>(kind, args),
+        "fields" => parse::<FieldsArgs>(kind, args),
+        "correlate" => parse::<CorrelateArgs>(kind, args),
+        "msd" => parse::<MsdArgs>(kind, args),
+        "intermittency" => parse::<IntermittencyArgs>(kind, args),
+        "displacements" => parse::<DisplacementArgs>(kind, args),
+        "all" => parse::<Common>(kind, args),
+        other => bail!("unknown analysis kind `{other}`"),
+    }
+}
+
 pub fn run(file: &Path, out: Option<&Path>, sets: &[String], opt: RunOptions) -> Result<()> {
     let plan = load(file, sets)?;
+    for a in &plan.analyses {
+        check_analysis_args(&a.spec.kind, &a.spec.args)?;
+    }
     let out = out_dir(&plan, out);
     let d = Dirs {
         runs: out.join("runs"),
@@ -147,7 +182,8 @@ pub fn run(file: &Path, out: Option<&Path>, sets: &[String], opt: RunOptions) ->
     std::thread::scope(|s| {
         for _ in 0..slots {
             s.spawn(|| loop {
-                let next = queue.lock().ok().and_then(|mut q| q.pop());
+                // A poisoned lock still holds a whole Vec (push and pop do not unwind halfway).
+                let next = queue.lock().unwrap_or_else(|p| p.into_inner()).pop();
                 let Some((k, r)) = next else { break };
                 println!(
                     "run {}/{total} {} ({}) started, {threads} threads",
@@ -166,21 +202,29 @@ pub fn run(file: &Path, out: Option<&Path>, sets: &[String], opt: RunOptions) ->
                         t0.elapsed().as_secs_f64()
                     );
                 }
-                if let Ok(mut v) = results.lock() {
-                    v.push(res);
-                }
+                results.lock().unwrap_or_else(|p| p.into_inner()).push(res);
             });
         }
     });
-    for r in results
-        .into_inner()
-        .map_err(|_| anyhow::anyhow!("a run thread panicked"))?
-    {
+    let results = results.into_inner().unwrap_or_else(|p| p.into_inner());
+    if results.len() != total {
+        anyhow::bail!(
+            "only {} of the {total} runs reported back (a run thread stopped early)",
+            results.len()
+        );
+    }
+    for r in results {
         let (k, w) = r?;
         wall.insert(k, w);
     }
     let analyze = sibling("softjam-analyze")?;
-    for a in plan.analyses.iter().filter(|a| !done_analysis(&a.key)) {
+    // A run simulated now (its recording was missing) invalidates the tables made from the old
+    // one, whatever their DONE marks say.
+    let fresh: std::collections::BTreeSet<&str> = todo.iter().map(|r| r.key.as_str()).collect();
+    let stale = |a: &&softjam_pipeline::plan::AnalysisItem| {
+        !done_analysis(&a.key) || fresh.contains(a.run_key.as_str())
+    };
+    for a in plan.analyses.iter().filter(stale) {
         let t0 = Instant::now();
         let dir = d.table(&a.key);
         let _ = std::fs::remove_dir_all(&dir);
@@ -238,7 +282,7 @@ pub fn run(file: &Path, out: Option<&Path>, sets: &[String], opt: RunOptions) ->
 
 fn one_run(sim: &Path, d: &Dirs, r: &RunItem, threads: usize) -> Result<()> {
     let cfg = d.runs.join(format!("{}.toml", r.key));
-    std::fs::write(&cfg, r.config.to_toml())?;
+    std::fs::write(&cfg, r.config.to_toml()?)?;
     let partial = d.runs.join(format!("{}.mcap.partial", r.key));
     let mut c = Command::new(sim);
     c.args([

@@ -18,7 +18,7 @@ pub fn run_header(plan: &Plan, box_side: f64, radii: &[f64], frames: &Schedule) 
         format_version: softjam_schema::FORMAT_VERSION,
         softjam_version: VERSION.into(),
         git_commit: GIT_COMMIT.into(),
-        config_toml: c.to_toml(),
+        config_toml: plan.config_toml.clone(),
         seed: c.seed,
         dim: plan.dim as u32,
         n: radii.len() as u64,

@@ -202,6 +202,10 @@ fn errors_say_what_is_wrong() {
     let o = analyze(&["fields", s(&rec), "--times", "5000"]);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("`times` = 5000"), "{e}");
+    // Analyses that choose their own frames refuse `--times` instead of dropping it.
+    let o = analyze(&["msd", s(&rec), "--times", "10"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("--waiting"), "{e}");
     let o = analyze(&["fields", s(&rec), "--fraction", "1.5"]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("`fraction` = 1.5"));
     let bytes = std::fs::read(&rec).expect("read");

@@ -162,3 +162,73 @@ fn seed_sweeps_write_combined_and_ensemble_tables() {
     let index = std::fs::read_to_string(out.join("runs/index.csv")).expect("index");
     assert_eq!(index.lines().count(), 4, "{index}");
 }
+
+/// A typo in an analysis's `args` stops the pipeline before its first simulation, naming the
+/// analysis and the argument.
+#[test]
+fn analysis_args_are_checked_before_any_run() {
+    let d = dir().join("args");
+    std::fs::create_dir_all(&d).expect("dir");
+    let file = d.join("p.toml");
+    std::fs::write(
+        &file,
+        BASE.replace("\"--fit-min\", \"2\"", "\"--fit-minn\", \"2\""),
+    )
+    .expect("write");
+    let out = d.join("out");
+    let o = Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
+        .arg("run")
+        .arg(&file)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("runs");
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("decay") && e.contains("--fit-minn"),
+        "{e}"
+    );
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(!stdout.contains("started"), "no run started: {stdout}");
+    assert!(
+        !out.join("runs").exists()
+            || std::fs::read_dir(out.join("runs"))
+                .expect("dir")
+                .next()
+                .is_none()
+    );
+}
+
+/// A run whose recording went missing is simulated again, and the tables made from it are
+/// made again too (their cache marks belong to the old recording), byte for byte the same.
+#[test]
+fn a_resimulated_run_is_analysed_again() {
+    let d = dir().join("resim");
+    std::fs::create_dir_all(&d).expect("dir");
+    let file = d.join("p.toml");
+    std::fs::write(&file, BASE).expect("write");
+    let out = d.join("out");
+    pipeline(&file, &out);
+    let rec = std::fs::read_dir(out.join("runs"))
+        .expect("runs")
+        .map(|e| e.expect("entry").path())
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .expect("a recording");
+    let key = rec
+        .file_stem()
+        .expect("stem")
+        .to_string_lossy()
+        .into_owned();
+    let table =
+        |out: &Path| std::fs::read(out.join("tables/decay.parquet")).expect("combined table");
+    let before = table(&out);
+    std::fs::remove_file(&rec).expect("remove");
+    let again = pipeline(&file, &out);
+    assert_eq!(again.matches(" started").count(), 1, "{again}");
+    assert_eq!(
+        again.matches(&format!("of {key} done")).count(),
+        2,
+        "both analyses of the re-simulated run: {again}"
+    );
+    assert_eq!(table(&out), before);
+}

@@ -355,7 +355,15 @@ impl Pipeline {
         expand!(seed);
         let mut runs = Vec::new();
         for (label, c) in configs {
-            let toml = c.to_toml();
+            let toml = c.to_toml().map_err(|source| PipelineError::Run {
+                key: "(none)".into(),
+                what: if label.is_empty() {
+                    "base".into()
+                } else {
+                    label.clone()
+                },
+                source,
+            })?;
             let format = softjam_schema::FORMAT_VERSION.to_string();
             let mut parts = vec!["run", toml.as_str(), format.as_str()];
             parts.extend(softjam_sim::numerics_revision(c.integrator));

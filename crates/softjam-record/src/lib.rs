@@ -24,6 +24,11 @@ pub enum RecordError {
     },
     #[error("the recorder thread stopped after an earlier error: {0}")]
     Stopped(String),
+    #[error("cannot compute the per-particle energies of the frame at step {step} (record.energies): {source}")]
+    Energies {
+        step: u64,
+        source: softjam_core::NeighbourError,
+    },
 }
 
 /// log_time of a message at simulated time t: t × 10⁹, so viewers that read log_time as

@@ -390,7 +390,7 @@ impl Thread {
                             &convert::frame_to_wire(
                                 f,
                                 self.opts.f32_velocities,
-                                energies_of(f, self.opts.energies).as_deref(),
+                                energies_of(f, self.opts.energies)?.as_deref(),
                             ),
                             &mut buf,
                         )?;
@@ -470,20 +470,29 @@ impl Thread {
 }
 
 /// V_i of every particle of a frame, from a contact list built here (off the simulation thread).
-fn energies_of<const D: usize>(f: &Frame<D>, wanted: bool) -> Option<Vec<f64>> {
+/// A list that cannot be built is an error: a frame asked to carry energies never goes without
+/// them silently.
+fn energies_of<const D: usize>(
+    f: &Frame<D>,
+    wanted: bool,
+) -> Result<Option<Vec<f64>>, RecordError> {
     if !wanted {
-        return None;
+        return Ok(None);
     }
     let bx = softjam_core::PeriodicBox::<D>::new(f.box_side);
     let mut list = softjam_core::VerletList::<D>::new(0.05);
-    list.build(&f.positions, &f.radii, &bx).ok()?;
-    Some(softjam_core::fields::particle_energies(
+    list.build(&f.positions, &f.radii, &bx)
+        .map_err(|source| RecordError::Energies {
+            step: f.step,
+            source,
+        })?;
+    Ok(Some(softjam_core::fields::particle_energies(
         &softjam_core::Harmonic,
         &f.positions,
         &f.radii,
         &list,
         &bx,
-    ))
+    )))
 }
 
 /// Appends the encoding of `m` to `buf`.

@@ -286,6 +286,32 @@ fn frames_can_carry_particle_energies() {
     let _ = w.encoded_len();
 }
 
+/// Energies asked for and impossible to compute (a box too small for the frame's contact list)
+/// are an error that names the step, not a frame silently written without them.
+#[test]
+fn energies_that_cannot_be_computed_are_an_error() {
+    let path = tmp("energies-bad.mcap");
+    let opts = RecordOptions {
+        energies: true,
+        ..RecordOptions::default()
+    };
+    let r = Recorder::<2>::create(&path, &header(4), &opts).expect("create");
+    let mut f = frame(4, 3);
+    f.box_side = 1.0;
+    f.positions = vec![[0.1, 0.1], [0.5, 0.5], [0.9, 0.2], [0.3, 0.8]];
+    let sent = r.frame(f);
+    let finished = r.finish();
+    let message = match (sent, finished) {
+        (Err(e), _) => e.to_string(),
+        (Ok(()), Err(e)) => e.to_string(),
+        (Ok(()), Ok(_)) => panic!("a frame without its energies was written as if complete"),
+    };
+    assert!(
+        message.contains("energies") && message.contains("step 3"),
+        "{message}"
+    );
+}
+
 /// The header is in a chunk of its own and on disk as soon as the recorder exists, so a run
 /// whose first frame never reaches the disk (killed, or a full disk) still leaves a file that
 /// says what it is.

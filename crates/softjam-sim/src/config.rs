@@ -24,6 +24,10 @@ pub enum ConfigError {
     Toml(String),
     #[error("init file {path}: {reason}")]
     InitFile { path: String, reason: String },
+    #[error(
+        "the configuration cannot be written as TOML (the recording's header keeps a copy): {0}"
+    )]
+    Unwritable(String),
 }
 
 fn invalid(
@@ -379,6 +383,8 @@ pub struct Plan {
     pub time_step: TimeStep,
     /// The stabilized integrator, when `integrator = "rkc"`.
     pub rkc: Option<Rkc>,
+    /// The configuration as TOML, for the recording's header.
+    pub config_toml: String,
 }
 
 impl RunConfig {
@@ -386,8 +392,10 @@ impl RunConfig {
         toml::from_str(text).map_err(|e| ConfigError::Toml(e.to_string()))
     }
 
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).unwrap_or_else(|e| format!("# config could not be written: {e}"))
+    /// The configuration as TOML; an error for what TOML cannot hold (an init path that is
+    /// not UTF-8).
+    pub fn to_toml(&self) -> Result<String, ConfigError> {
+        toml::to_string(self).map_err(|e| ConfigError::Unwritable(e.to_string()))
     }
 
     /// Checks every field and resolves the plan.
@@ -663,11 +671,13 @@ impl RunConfig {
             }
         }
         let n = self.n as usize;
+        let config_toml = self.to_toml()?;
         Ok(Plan {
             dim,
             n,
             time_step,
             rkc,
+            config_toml,
             config: self,
         })
     }
@@ -677,10 +687,25 @@ impl RunConfig {
 mod tests {
     use super::*;
 
+    /// A configuration TOML cannot hold (an init path that is not UTF-8) is an error, not a
+    /// comment that would stand in for the configuration in the header and the cache key.
+    #[cfg(unix)]
+    #[test]
+    fn an_unwritable_configuration_is_an_error() {
+        use std::os::unix::ffi::OsStrExt;
+        let mut c = RunConfig::default();
+        c.init.kind = InitKind::File;
+        c.init.path = Some(std::ffi::OsStr::from_bytes(b"init-\xff.csv").into());
+        let e = c.to_toml().expect_err("not UTF-8");
+        assert!(matches!(e, ConfigError::Unwritable(_)), "{e}");
+        assert!(c.validate().is_err());
+    }
+
     #[test]
     fn defaults_validate_and_round_trip() {
         let c = RunConfig::default();
-        let back = RunConfig::from_toml(&c.to_toml()).expect("own output parses");
+        let back =
+            RunConfig::from_toml(&c.to_toml().expect("writable")).expect("own output parses");
         assert_eq!(back, c);
         assert!(c.validate().is_ok());
     }

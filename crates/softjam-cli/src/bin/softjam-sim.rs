@@ -136,7 +136,7 @@ fn stop_flag() -> Result<Arc<AtomicBool>> {
 
 fn dry(plan: &softjam_sim::Plan) -> Result<()> {
     let schedule = frame_schedule(plan);
-    println!("{}", plan.config.to_toml());
+    println!("{}", plan.config_toml);
     let n = match plan.config.init.kind {
         softjam_sim::InitKind::File => "from the init file".to_string(),
         _ => plan.n.to_string(),
