@@ -173,10 +173,12 @@ impl std::fmt::Display for ErrorNorm {
 /// Default RKC tolerance on the local displacement error per step, in units of R_s, per
 /// dimension: the loosest that kept every ensemble number of `pipelines/integrators.toml`
 /// (d = 2) and `integrators-3d.toml` (d = 3) within two standard errors of Euler at a = 0.005
-/// (10⁻³ lowered α by 4.3 standard errors in d = 3; 10⁻⁴ did not).
+/// (in d = 3, 10⁻³ lowered α in both ensembles run, by 4.3 standard errors with the stage
+/// count from the Gershgorin bound and by 1.1 with the power-iteration estimate; 3·10⁻⁴ and
+/// 10⁻⁴ did not).
 pub fn default_rkc_tol(dim: u32) -> f64 {
     if dim == 3 {
-        1e-4
+        3e-4
     } else {
         1e-3
     }
