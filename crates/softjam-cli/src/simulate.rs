@@ -270,6 +270,63 @@ fn run_dim<const D: usize>(
     )
 }
 
+/// `resume` of a recording that holds no checkpoint (killed before its first one): the run
+/// starts again from its header's configuration, which gives the same bits, since runs are
+/// deterministic; the initial radii must still be the header's (an init file that changed
+/// since is an error, not a different run under the old name).
+fn restart<const D: usize>(
+    r: Replay,
+    plan: &Plan,
+    input: &Path,
+    out: Option<&Path>,
+    quiet: bool,
+    stop: Arc<AtomicBool>,
+) -> Result<Outcome> {
+    let conf = configuration::<D>(plan)?;
+    let same = conf.radii.len() == r.header().radii.len()
+        && conf
+            .radii
+            .iter()
+            .zip(&r.header().radii)
+            .all(|(a, b)| a.to_bits() == b.to_bits())
+        && conf.box_side.to_bits() == r.header().box_side.to_bits();
+    anyhow::ensure!(
+        same,
+        "{} holds no checkpoint, and its header's configuration no longer gives the recorded \
+         initial state (was the init file changed?): cannot restart it",
+        input.display()
+    );
+    if !quiet {
+        eprintln!(
+            "{} holds no checkpoint: running again from its header's configuration (the same bits)",
+            input.display()
+        );
+    }
+    let target = out.unwrap_or(input);
+    let partial = recording::partial_path(target);
+    let rec = Recorder::<D>::create(
+        &partial,
+        r.header(),
+        &recording::record_options(&plan.config)?,
+    )?;
+    drop(r);
+    let mut sys = initial_system(plan, &conf)?;
+    let o = drive(
+        plan,
+        &mut sys,
+        &frame_schedule(plan),
+        Some(rec),
+        None,
+        None,
+        quiet,
+        stop,
+        Start::default(),
+    )?;
+    std::fs::rename(&partial, target)
+        .with_context(|| format!("cannot move {} to {}", partial.display(), target.display()))?;
+    Ok(o)
+}
+
 /// Runs `sys` from `start` with the recorder, CSV and progress bar attached, and closes them.
 #[allow(clippy::too_many_arguments)]
 fn drive<const D: usize>(
@@ -358,13 +415,9 @@ fn resume_dim<const D: usize>(
     stop: Arc<AtomicBool>,
 ) -> Result<Outcome> {
     let plan = recording::plan_of(&r)?;
-    let cp = r.last_checkpoint::<D>()?.ok_or_else(|| {
-        anyhow::anyhow!(
-            "{} holds no checkpoint to resume from (checkpoints come every record.checkpoint_every_steps = {} steps and on Ctrl-C or SIGTERM)",
-            input.display(),
-            plan.config.record.checkpoint_every_steps
-        )
-    })?;
+    let Some(cp) = r.last_checkpoint::<D>()? else {
+        return restart::<D>(r, &plan, input, out, quiet, stop);
+    };
     anyhow::ensure!(
         cp.step <= u32::MAX as u64,
         "resume supports runs of fewer than 2^32 steps"

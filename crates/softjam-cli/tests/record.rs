@@ -180,6 +180,42 @@ fn sigkill_leaves_a_readable_prefix_that_resumes_bit_for_bit() {
 
 /// The same for the stabilized integrator: its checkpoints hold the controller's state, so
 /// the resumed recording equals the uninterrupted one message for message.
+/// Killed before its first checkpoint (none by steps or wall time in this run): `resume`
+/// runs it again from the header's configuration, and the result equals the uninterrupted
+/// run message for message.
+#[test]
+fn killed_before_any_checkpoint_resumes_from_the_header() {
+    let name = "nocp";
+    let cfg = tmp(name).with_extension("toml");
+    std::fs::write(
+        &cfg,
+        "version = 1\nn = 8192\nt_end = 400.0\nseed = 4\n[frames]\nper_decade = 5\n\
+         [record]\ncheckpoint_every_steps = 100000000\ncheckpoint_every_seconds = 1e9\n\
+         flush_seconds = 0.05\nchunk_size = 65536\n",
+    )
+    .expect("config");
+    let Some((a, b)) = stopped_with(name, "-KILL", cfg) else {
+        return;
+    };
+    let r = Replay::open(&b).expect("the first chunk holds the header");
+    assert!(
+        r.last_checkpoint::<2>().expect("read").is_none(),
+        "no checkpoint yet"
+    );
+    drop(r);
+    let c = tmp(&format!("{name}-c.mcap"));
+    let o = bin()
+        .args(["resume"])
+        .arg(&b)
+        .arg("--out")
+        .arg(&c)
+        .output()
+        .expect("resume");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no checkpoint"));
+    assert_same(&a, &c);
+}
+
 #[test]
 fn rkc_sigkill_resumes_bit_for_bit() {
     let name = "rkc-kill";
@@ -207,11 +243,8 @@ fn killed_resumes_like(a: &Path, b: &Path, name: &str) {
     assert!(Replay::open(&recovered).expect("open").is_finished());
     let c = tmp(&format!("{name}-c.mcap"));
     let o = resume(b, Some(&c));
-    if !has_checkpoint {
-        assert!(!o.status.success());
-        assert!(String::from_utf8_lossy(&o.stderr).contains("no checkpoint"));
-        return;
-    }
+    // Without a checkpoint, resume runs again from the header's configuration.
+    eprintln!("the killed recording had a checkpoint: {has_checkpoint}");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_same(a, &c);
 }
