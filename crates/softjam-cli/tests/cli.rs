@@ -111,6 +111,22 @@ fn bad_input_names_the_field_and_leaves_nothing() {
         &out,
         &["row 3", "`y`", "oops"],
     );
+    // Good syntax, bad values: two particles at one place (the second a box length away),
+    // and a box given too small for the radii, which names the box, not φ.
+    let dup = d.join("dup.csv");
+    std::fs::write(&dup, "x,y,radius\n1,1,1\n5,5,1.4\n21,1,1\n").expect("write");
+    assert_rejected(
+        &["run", "--init", dup.to_str().expect("utf8"), "--box", "20"],
+        &out,
+        &["data rows 1 and 3", "same position"],
+    );
+    let three = d.join("three.csv");
+    std::fs::write(&three, "x,y,radius\n1,1,1\n2,2,1.4\n3,1,1\n").expect("write");
+    assert_rejected(
+        &["run", "--init", three.to_str().expect("utf8"), "--box", "3"],
+        &out,
+        &["init.box_side", "too small"],
+    );
     let noradius = d.join("noradius.csv");
     std::fs::write(&noradius, "x,y\n1,2\n3,4\n").expect("write");
     assert_rejected(

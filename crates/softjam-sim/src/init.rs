@@ -42,6 +42,17 @@ pub fn configuration<const D: usize>(plan: &Plan) -> Result<Configuration<D>, Co
                 Some(b) => b,
                 None => box_length(D, &radii, c.phi),
             };
+            if let Some((i, j)) = coincident(&positions, l) {
+                return Err(ConfigError::InitFile {
+                    path: path.display().to_string(),
+                    reason: format!(
+                        "data rows {} and {} (counting from 1) sit at the same position in the \
+                         periodic box of side {l}: the force between them has no direction",
+                        i + 1,
+                        j + 1
+                    ),
+                });
+            }
             Ok(Configuration {
                 box_side: l,
                 positions,
@@ -59,10 +70,18 @@ pub fn initial_system<const D: usize>(
 ) -> Result<System<D>, ConfigError> {
     let c = &plan.config;
     let bx = PeriodicBox::<D>::new(conf.box_side);
-    let box_err = |e: softjam_core::NeighbourError| ConfigError::Invalid {
-        field: "phi",
-        value: c.phi.to_string(),
-        allowed: e.to_string(),
+    // The box comes from φ, or from `init.box_side` when a table gives it.
+    let box_err = |e: softjam_core::NeighbourError| match c.init.box_side {
+        Some(b) if c.init.kind == InitKind::File => ConfigError::Invalid {
+            field: "init.box_side",
+            value: b.to_string(),
+            allowed: e.to_string(),
+        },
+        _ => ConfigError::Invalid {
+            field: "phi",
+            value: c.phi.to_string(),
+            allowed: e.to_string(),
+        },
     };
     if c.init.kind != InitKind::ThermalSwell {
         return System::new(bx, &conf.positions, &conf.radii, c.skin).map_err(box_err);
@@ -83,6 +102,24 @@ pub fn initial_system<const D: usize>(
     }
     s.scale_radii(1.0 / shrink).map_err(box_err)?;
     Ok(s)
+}
+
+/// Two rows at exactly the same place once wrapped into the box, if any (lowest rows first).
+fn coincident<const D: usize>(positions: &[Vector<D>], l: f64) -> Option<(usize, usize)> {
+    let key = |x: &Vector<D>| -> [u64; D] {
+        std::array::from_fn(|k| {
+            let w = x[k].rem_euclid(l);
+            // −0 and +0, and L itself, are the same place.
+            (if w == 0.0 || w == l { 0.0 } else { w }).to_bits()
+        })
+    };
+    let mut order: Vec<usize> = (0..positions.len()).collect();
+    order.sort_by_key(|&i| (key(&positions[i]), i));
+    order
+        .windows(2)
+        .filter(|w| key(&positions[w[0]]) == key(&positions[w[1]]))
+        .map(|w| (w[0].min(w[1]), w[0].max(w[1])))
+        .min()
 }
 
 /// Positions i.i.d. uniform in [0, L)^d, a pure function of (seed, particle, axis).
