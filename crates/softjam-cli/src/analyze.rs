@@ -868,7 +868,19 @@ fn intermittency_dim<const D: usize>(ctx: &Ctx, a: &IntermittencyArgs) -> Result
         samples += 1;
         let list = neighbours_within(&s.positions, &bx, a.radius)?;
         let d = d2(&s.positions, &s.velocities, &bx, &list);
-        let radii: Vec<f64> = s.ids.iter().map(|&i| h.radii[i as usize]).collect();
+        let radii: Vec<f64> = s
+            .ids
+            .iter()
+            .map(|&i| {
+                h.radii.get(i as usize).copied().ok_or_else(|| {
+                    anyhow::anyhow!(
+                        "the tracer sample at t = {} names particle {i}, but the recording has {} (a corrupt message)",
+                        s.t,
+                        h.radii.len()
+                    )
+                })
+            })
+            .collect::<Result<_>>()?;
         let (_, r) = energies_and_rates(&s.positions, &s.velocities, &radii, &bx)?;
         for &tr in tracers {
             if let Ok(k) = s.ids.binary_search(&tr) {

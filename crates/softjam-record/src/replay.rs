@@ -44,6 +44,13 @@ pub enum ReplayError {
         expected: usize,
         found: u32,
     },
+    #[error("{path}: its header's `{field}` = {value} {allowed} (a corrupt header)")]
+    BadHeader {
+        path: String,
+        field: &'static str,
+        value: String,
+        allowed: String,
+    },
     #[error("{path} has no messages on {topic}{hint}")]
     MissingTopic {
         path: String,
@@ -59,6 +66,49 @@ pub struct Sample {
     pub log_time: u64,
     pub sequence: u32,
     pub data: Vec<u8>,
+}
+
+/// What every reader relies on: d = 2 or 3, a usable box, one finite positive radius per
+/// particle, tracer ids among the particles.
+fn check_header(h: &wire::RunHeader, path: &str) -> Result<(), ReplayError> {
+    let bad = |field, value: String, allowed: String| ReplayError::BadHeader {
+        path: path.to_string(),
+        field,
+        value,
+        allowed,
+    };
+    if !(h.dim == 2 || h.dim == 3) {
+        return Err(bad("dim", h.dim.to_string(), "must be 2 or 3".into()));
+    }
+    if !(h.box_side.is_finite() && h.box_side > 0.0) {
+        return Err(bad(
+            "box_side",
+            h.box_side.to_string(),
+            "must be finite and positive".into(),
+        ));
+    }
+    if h.radii.len() as u64 != h.n {
+        return Err(bad(
+            "n",
+            h.n.to_string(),
+            format!("must equal the number of radii, {}", h.radii.len()),
+        ));
+    }
+    if let Some(r) = h.radii.iter().find(|r| !(r.is_finite() && **r > 0.0)) {
+        return Err(bad(
+            "radii",
+            r.to_string(),
+            "must be finite and positive".into(),
+        ));
+    }
+    if let Some(id) = h.tracer_ids.iter().find(|&&id| id as u64 >= h.n) {
+        return Err(bad(
+            "tracer_ids",
+            id.to_string(),
+            format!("must be below n = {}", h.n),
+        ));
+    }
+    Ok(())
 }
 
 /// An open recording.
@@ -112,6 +162,7 @@ impl Replay {
             }
             Some(Err(e)) => return Err(e),
         };
+        check_header(&h, &p)?;
         r.header = h;
         Ok(r)
     }

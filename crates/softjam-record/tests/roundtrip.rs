@@ -325,3 +325,42 @@ fn the_header_is_on_disk_before_anything_else() {
     drop(early);
     r.finish().expect("finish");
 }
+
+/// Values no writer produces, in messages that decode: a header whose box side is NaN or
+/// whose tracer ids are past n is refused on open, naming the field; a frame whose box side is
+/// zero or whose position is infinite is an error on read, not a panic further on.
+#[test]
+fn corrupt_values_are_named_not_panics() {
+    let path = tmp("bad-header.mcap");
+    let mut h = header(4);
+    h.box_side = f64::NAN;
+    let r = Recorder::<2>::create(&path, &h, &RecordOptions::default()).expect("create");
+    r.finish().expect("finish");
+    let e = Replay::open(&path).err().expect("refused").to_string();
+    assert!(e.contains("box_side") && e.contains("NaN"), "{e}");
+    let mut h = header(4);
+    h.tracer_ids = vec![1, 7];
+    let r = Recorder::<2>::create(&path, &h, &RecordOptions::default()).expect("create");
+    r.finish().expect("finish");
+    let e = Replay::open(&path).err().expect("refused").to_string();
+    assert!(e.contains("tracer_ids") && e.contains('7'), "{e}");
+    for (k, spoil) in [
+        |f: &mut Frame<2>| f.box_side = 0.0,
+        |f: &mut Frame<2>| f.positions[2][1] = f64::INFINITY,
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let path = tmp(&format!("bad-frame-{k}.mcap"));
+        let r =
+            Recorder::<2>::create(&path, &header(4), &RecordOptions::default()).expect("create");
+        let mut f = frame(4, 1);
+        spoil(&mut f);
+        r.frame(f).expect("frame");
+        r.finish().expect("finish");
+        let rp = Replay::open(&path).expect("the header is fine");
+        let got: Vec<_> = rp.frames::<2>().expect("topic").collect();
+        let e = got[0].as_ref().err().expect("refused").to_string();
+        assert!(e.contains("box_side") || e.contains("positions"), "{e}");
+    }
+}

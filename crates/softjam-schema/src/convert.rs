@@ -115,15 +115,48 @@ pub fn frame_from_wire<const D: usize>(
         let v: Vec<f64> = w.velocities_f32.iter().map(|&x| f64::from(x)).collect();
         unflatten("frame velocities (f32)", &v, n)?
     };
+    check_box_side("frame", w.box_side)?;
+    let positions = unflatten("frame positions", &w.positions, n)?;
+    check_positions("frame", &positions)?;
     Ok(Frame {
         step: w.step,
         t: w.t,
         box_side: w.box_side,
         radii: radii.to_vec(),
-        positions: unflatten("frame positions", &w.positions, n)?,
+        positions,
         images: unflatten("frame images", &w.images, n)?,
         velocities,
     })
+}
+
+/// A box side that the geometry can use: finite and positive.
+pub fn check_box_side(what: &'static str, side: f64) -> Result<(), WireError> {
+    if side.is_finite() && side > 0.0 {
+        Ok(())
+    } else {
+        Err(WireError::Value {
+            what,
+            field: "box_side",
+            value: side.to_string(),
+            allowed: "must be finite and positive",
+        })
+    }
+}
+
+/// Positions that the geometry can use: every component finite.
+pub fn check_positions<const D: usize>(
+    what: &'static str,
+    positions: &[Vector<D>],
+) -> Result<(), WireError> {
+    match positions.iter().flatten().find(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(x) => Err(WireError::Value {
+            what,
+            field: "positions",
+            value: x.to_string(),
+            allowed: "must be finite",
+        }),
+    }
 }
 
 pub fn checkpoint_to_wire<const D: usize>(c: &softjam_core::Checkpoint<D>) -> wire::Checkpoint {
@@ -173,6 +206,7 @@ pub fn checkpoint_from_wire<const D: usize>(
             found: w.radii.len(),
         });
     }
+    check_box_side("checkpoint", w.box_side)?;
     Ok(softjam_core::Checkpoint {
         step: w.step,
         t: w.t,
@@ -232,6 +266,7 @@ pub fn tracers_from_wire<const D: usize>(
             found: w.dim,
         });
     }
+    check_box_side("tracer sample", w.box_side)?;
     let n = w.ids.len();
     Ok(softjam_core::TracerSample {
         step: w.step,

@@ -173,6 +173,11 @@ pub fn frame_from_bytes<const D: usize>(
                 }));
             }
         }
+        if let Err(e) = convert::check_box_side("frame", p.box_side)
+            .and_then(|()| convert::check_positions("frame", &positions))
+        {
+            return Some(Err(e));
+        }
         Some(Ok(Frame {
             step: p.step,
             t: p.t,

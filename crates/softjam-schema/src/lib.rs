@@ -52,4 +52,11 @@ pub enum WireError {
         expected: usize,
         found: u32,
     },
+    #[error("{what}: `{field}` = {value} {allowed} (a corrupt message)")]
+    Value {
+        what: &'static str,
+        field: &'static str,
+        value: String,
+        allowed: &'static str,
+    },
 }
