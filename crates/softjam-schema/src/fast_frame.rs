@@ -237,6 +237,7 @@ mod tests {
         let mut b = Vec::new();
         prost::encoding::uint64::encode(1, &7, &mut b);
         prost::encoding::uint32::encode(3, &2, &mut b);
+        prost::encoding::double::encode(4, &10.0, &mut b);
         for x in [1.0f64, 2.0] {
             prost::encoding::double::encode(5, &x, &mut b);
         }
@@ -253,5 +254,11 @@ mod tests {
         assert!(frame_from_bytes::<3>(&bytes, &f.radii).is_err());
         assert!(frame_from_bytes::<2>(&bytes, &[1.0]).is_err());
         assert!(frame_from_bytes::<2>(&bytes[..bytes.len() - 3], &f.radii).is_err());
+        // A box side no writer produces is an error from the fast path, as from prost's.
+        let mut bad = f.clone();
+        bad.box_side = 0.0;
+        let bytes = convert::frame_to_wire(&bad, false, None).encode_to_vec();
+        let e = frame_from_bytes::<2>(&bytes, &f.radii).expect_err("box side 0");
+        assert!(e.to_string().contains("box_side"), "{e}");
     }
 }
