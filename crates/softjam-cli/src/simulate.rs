@@ -270,63 +270,6 @@ fn run_dim<const D: usize>(
     )
 }
 
-/// `resume` of a recording that holds no checkpoint (killed before its first one): the run
-/// starts again from its header's configuration, which gives the same bits, since runs are
-/// deterministic; the initial radii must still be the header's (an init file that changed
-/// since is an error, not a different run under the old name).
-fn restart<const D: usize>(
-    r: Replay,
-    plan: &Plan,
-    input: &Path,
-    out: Option<&Path>,
-    quiet: bool,
-    stop: Arc<AtomicBool>,
-) -> Result<Outcome> {
-    let conf = configuration::<D>(plan)?;
-    let same = conf.radii.len() == r.header().radii.len()
-        && conf
-            .radii
-            .iter()
-            .zip(&r.header().radii)
-            .all(|(a, b)| a.to_bits() == b.to_bits())
-        && conf.box_side.to_bits() == r.header().box_side.to_bits();
-    anyhow::ensure!(
-        same,
-        "{} holds no checkpoint, and its header's configuration no longer gives the recorded \
-         initial state (was the init file changed?): cannot restart it",
-        input.display()
-    );
-    if !quiet {
-        eprintln!(
-            "{} holds no checkpoint: running again from its header's configuration (the same bits)",
-            input.display()
-        );
-    }
-    let target = out.unwrap_or(input);
-    let partial = recording::partial_path(target);
-    let rec = Recorder::<D>::create(
-        &partial,
-        r.header(),
-        &recording::record_options(&plan.config)?,
-    )?;
-    drop(r);
-    let mut sys = initial_system(plan, &conf)?;
-    let o = drive(
-        plan,
-        &mut sys,
-        &frame_schedule(plan),
-        Some(rec),
-        None,
-        None,
-        quiet,
-        stop,
-        Start::default(),
-    )?;
-    std::fs::rename(&partial, target)
-        .with_context(|| format!("cannot move {} to {}", partial.display(), target.display()))?;
-    Ok(o)
-}
-
 /// Runs `sys` from `start` with the recorder, CSV and progress bar attached, and closes them.
 #[allow(clippy::too_many_arguments)]
 fn drive<const D: usize>(
@@ -407,6 +350,12 @@ pub fn resume(
     }
 }
 
+/// Where `resume` starts: the recording's last checkpoint, or its header's configuration.
+enum ResumeFrom<const D: usize> {
+    Checkpoint(softjam_core::Checkpoint<D>),
+    Header(softjam_sim::init::Configuration<D>),
+}
+
 fn resume_dim<const D: usize>(
     r: Replay,
     input: &Path,
@@ -415,13 +364,37 @@ fn resume_dim<const D: usize>(
     stop: Arc<AtomicBool>,
 ) -> Result<Outcome> {
     let plan = recording::plan_of(&r)?;
-    let Some(cp) = r.last_checkpoint::<D>()? else {
-        return restart::<D>(r, &plan, input, out, quiet, stop);
+    // Without a checkpoint (killed before its first one) the run starts again from its
+    // header's configuration, which gives the same bits since runs are deterministic; the
+    // initial radii and box must still be the header's (an init file changed since is an
+    // error, not a different run under the old name).
+    let from = match r.last_checkpoint::<D>()? {
+        Some(cp) => {
+            anyhow::ensure!(
+                cp.step <= u32::MAX as u64,
+                "resume supports runs of fewer than 2^32 steps"
+            );
+            ResumeFrom::Checkpoint(cp)
+        }
+        None => {
+            let conf = configuration::<D>(&plan)?;
+            let h = r.header();
+            let same = conf.radii.len() == h.radii.len()
+                && conf
+                    .radii
+                    .iter()
+                    .zip(&h.radii)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+                && conf.box_side.to_bits() == h.box_side.to_bits();
+            anyhow::ensure!(
+                same,
+                "{} holds no checkpoint, and its header's configuration no longer gives the \
+                 recorded initial state (was the init file changed?): cannot restart it",
+                input.display()
+            );
+            ResumeFrom::Header(conf)
+        }
     };
-    anyhow::ensure!(
-        cp.step <= u32::MAX as u64,
-        "resume supports runs of fewer than 2^32 steps"
-    );
     let target = out.unwrap_or(input);
     let partial = recording::partial_path(target);
     let schedule = frame_schedule(&plan);
@@ -430,23 +403,38 @@ fn resume_dim<const D: usize>(
         r.header(),
         &recording::record_options(&plan.config)?,
     )?;
-    // Keep what the uninterrupted run had written before the checkpoint's step, and the
-    // checkpoint itself when it was a scheduled one.
-    let every = plan.config.record.checkpoint_every_steps;
-    let s = cp.step as u32;
-    let scheduled = every > 0 && cp.step % every == 0;
-    let (copied, _) = recording::copy_messages(&r, &rec, |m| match m.topic.as_str() {
-        softjam_record::topics::CHECKPOINTS => m.sequence < s || (m.sequence == s && scheduled),
-        _ => m.sequence < s,
-    })?;
+    let (mut sys, start) = match from {
+        ResumeFrom::Checkpoint(cp) => {
+            // Keep what the uninterrupted run had written before the checkpoint's step, and
+            // the checkpoint itself when it was a scheduled one.
+            let every = plan.config.record.checkpoint_every_steps;
+            let s = cp.step as u32;
+            let scheduled = every > 0 && cp.step % every == 0;
+            let (copied, _) = recording::copy_messages(&r, &rec, |m| match m.topic.as_str() {
+                softjam_record::topics::CHECKPOINTS => {
+                    m.sequence < s || (m.sequence == s && scheduled)
+                }
+                _ => m.sequence < s,
+            })?;
+            if !quiet {
+                eprintln!(
+                    "resuming at step {} (t = {:.6e}) after {copied} copied messages",
+                    cp.step, cp.t
+                );
+            }
+            (System::restore(&cp)?, Start::from_checkpoint(&cp))
+        }
+        ResumeFrom::Header(conf) => {
+            if !quiet {
+                eprintln!(
+                    "{} holds no checkpoint: running again from its header's configuration (the same bits)",
+                    input.display()
+                );
+            }
+            (initial_system(&plan, &conf)?, Start::default())
+        }
+    };
     drop(r);
-    let mut sys = System::restore(&cp)?;
-    if !quiet {
-        eprintln!(
-            "resuming at step {} (t = {:.6e}) after {copied} copied messages",
-            cp.step, cp.t
-        );
-    }
     let o = drive(
         &plan,
         &mut sys,
@@ -456,7 +444,7 @@ fn resume_dim<const D: usize>(
         None,
         quiet,
         stop,
-        Start::from_checkpoint(&cp),
+        start,
     )?;
     std::fs::rename(&partial, target)
         .with_context(|| format!("cannot move {} to {}", partial.display(), target.display()))?;

@@ -6,14 +6,20 @@ use common::files;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn pipeline(file: &Path, out: &Path) -> String {
-    let o = Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
+/// `softjam-pipeline run file --out out`, whatever its outcome.
+fn run_pipeline(file: &Path, out: &Path) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
         .arg("run")
         .arg(file)
         .arg("--out")
         .arg(out)
         .output()
-        .expect("runs");
+        .expect("runs")
+}
+
+/// The stdout of a pipeline run that must succeed.
+fn pipeline(file: &Path, out: &Path) -> String {
+    let o = run_pipeline(file, out);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     String::from_utf8_lossy(&o.stdout).into_owned()
 }
@@ -176,13 +182,7 @@ fn analysis_args_are_checked_before_any_run() {
     )
     .expect("write");
     let out = d.join("out");
-    let o = Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("runs");
+    let o = run_pipeline(&file, &out);
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
         !o.status.success() && e.contains("decay") && e.contains("--fit-minn"),

@@ -170,7 +170,7 @@ pub fn pair_terms<const D: usize, P: PairPotential>(
 /// `probe` (one power iteration towards ρ(K) ≥ ρ(H); K drops the tangential terms, which are
 /// negative in contact), to be taken out with [`take_probe`]. The sums have the force pass's
 /// fixed order, so both are the same for any number of threads. Without `bound` the
-/// Gershgorin sums are skipped (they stay zero).
+/// Gershgorin sums are skipped, without `probe` the product (they stay zero).
 #[allow(clippy::too_many_arguments)]
 pub fn pair_terms_with_stiffness<const D: usize, P: PairPotential>(
     pot: &P,
@@ -179,7 +179,7 @@ pub fn pair_terms_with_stiffness<const D: usize, P: PairPotential>(
     list: &VerletList<D>,
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
-    probe: &[Vector<D>],
+    probe: Option<&[Vector<D>]>,
     bound: bool,
 ) -> PairTotals {
     PairTotals(pair_pass_with::<D, P, true>(
@@ -427,12 +427,12 @@ fn pair_pass<const D: usize, P: PairPotential>(
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
 ) -> Vec<(f64, u64)> {
-    pair_pass_with::<D, P, false>(pot, pos, radii, list, bx, scratch, &[], false)
+    pair_pass_with::<D, P, false>(pot, pos, radii, list, bx, scratch, None, false)
 }
 
 /// The pair pass; with `STIFF` each contact also adds 4/D_ij² to both particles' entries of
 /// `scratch.stiff` (a contact is a pair with a positive force term, r < D_ij) and its block
-/// of K·probe to `scratch.probe` (the first only with `bound`).
+/// of K·probe to `scratch.probe` (each only when asked for).
 #[allow(clippy::too_many_arguments)]
 fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
     pot: &P,
@@ -441,7 +441,7 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
     list: &VerletList<D>,
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
-    probe: &[Vector<D>],
+    probe: Option<&[Vector<D>]>,
     bound: bool,
 ) -> Vec<(f64, u64)> {
     let n = pos.len();
@@ -452,10 +452,13 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
     if STIFF && scratch.stiff.len() != n {
         scratch.stiff = (0..n).into_par_iter().map(|_| AtomicU64::new(0)).collect();
     }
-    if STIFF && scratch.probe.len() != n {
+    if STIFF && probe.is_some() && scratch.probe.len() != n {
         scratch.probe = zeros(n);
     }
-    assert!(!STIFF || probe.len() == n, "one probe entry per particle");
+    assert!(
+        probe.is_none_or(|w| w.len() == n),
+        "one probe entry per particle"
+    );
     if scratch.derived_from != Some(list.generation()) {
         fill_inverse_diameters(radii, list, &mut scratch.inv_d);
         image_masks(list, bx, scratch);
@@ -489,7 +492,7 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
                         1 => v.fill::<1>(bx, pos, ends),
                         _ => v.fill::<ALL>(bx, pos, ends),
                     }
-                    if STIFF {
+                    if STIFF && probe.is_some() {
                         dist2[..len].copy_from_slice(&r2[..len]);
                     }
                     pot.batch(&mut r2[..len], &inv_d[block.clone()], &mut lanes);
@@ -498,8 +501,10 @@ fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool>(
                         if bound {
                             scatter_bound(stiff, ends, &r2[..len], &inv_d[block.clone()]);
                         }
-                        let terms = (&r2[..len], &dist2[..len], &inv_d[block]);
-                        scatter_probe(kw, probe, ends, &d[..len], terms);
+                        if let Some(w) = probe {
+                            let terms = (&r2[..len], &dist2[..len], &inv_d[block]);
+                            scatter_probe(kw, w, ends, &d[..len], terms);
+                        }
                     }
                 }
                 lanes.total()

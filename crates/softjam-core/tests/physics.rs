@@ -434,7 +434,16 @@ fn contact_stiffness_times_vector<const D: usize>(n: usize, phi: f64) {
         .collect();
     let kernel = |w: &[Vector<D>]| {
         let mut scratch = PairScratch::<D>::default();
-        pair_terms_with_stiffness(&Harmonic, &pos, &radii, &l, &bx, &mut scratch, w, false);
+        pair_terms_with_stiffness(
+            &Harmonic,
+            &pos,
+            &radii,
+            &l,
+            &bx,
+            &mut scratch,
+            Some(w),
+            false,
+        );
         let mut out = w.to_vec();
         for (c, chunk) in out.chunks_mut(CHUNK).enumerate() {
             take_probe(&scratch, c, chunk, 1.0);

@@ -30,8 +30,8 @@ pub const STAGE_MARGIN: f64 = 1.05;
 /// The power-iteration estimate of ρ is used, times PROBE_SAFETY, once it has had
 /// PROBE_WARMUP iterations (one per step) from its start; before that the Gershgorin bound
 /// is (and is only formed then: the estimate is below ρ(K), itself below the bound, so the
-/// bound would cap it only by the last 20 %). The Rayleigh-type estimate |K·w|/|w| approaches ρ(K) from
-/// below; on aging packings in d = 2 it reaches 0.95 ρ(K) within 20 iterations from the fixed
+/// bound could cap it by at most the last 20 %). The Rayleigh-type estimate |K·w|/|w|
+/// approaches ρ(K) from below; on aging packings in d = 2 it reaches 0.95 ρ(K) within 20 iterations from the fixed
 /// start, and ρ(K) is about 0.43 of the Gershgorin bound there (2.58 against 6.0). The
 /// factor 1.2 is the RKC authors' margin on their own power-iteration estimate.
 pub const PROBE_SAFETY: f64 = 1.2;
@@ -213,9 +213,12 @@ impl<const D: usize> System<D> {
         softjam_core::stiffness::stiffness_bound(&self.pos, &self.radii, &self.list, &self.bx)
     }
 
-    /// The pair half of a force pass at the current positions; with `stiff`, K·w for the power
-    /// iteration too, and the Gershgorin sums when `bound`.
-    fn pair_terms(&mut self, stiff: bool, bound: bool) -> PairTotals {
+    /// The pair half of a force pass at the current positions; with `probe`, K·w for the power
+    /// iteration too, and with `bound` the Gershgorin sums.
+    fn pair_terms(&mut self, probe: bool, bound: bool) -> PairTotals {
+        if probe {
+            self.stages.ensure_probe(self.pos.len());
+        }
         let (p, r, l, b, s) = (
             &self.pos,
             &self.radii,
@@ -223,9 +226,9 @@ impl<const D: usize> System<D> {
             &self.bx,
             &mut self.scratch,
         );
-        if stiff {
-            self.stages.ensure_probe(p.len());
-            pair_terms_with_stiffness(&Harmonic, p, r, l, b, s, &self.stages.probe, bound)
+        if probe || bound {
+            let w = probe.then_some(self.stages.probe.as_slice());
+            pair_terms_with_stiffness(&Harmonic, p, r, l, b, s, w, bound)
         } else {
             pair_terms(&Harmonic, p, r, l, b, s)
         }
@@ -237,18 +240,14 @@ impl<const D: usize> System<D> {
     /// last pass of the step before, and a resumed run must continue bit for bit.
     pub fn compute_forces_and_stiffness(&mut self) -> (ForceSums, f64) {
         self.evaluations += 1;
-        let pair = self.pair_terms(true, true);
+        let pair = self.pair_terms(false, true);
         let scratch = &self.scratch;
-        let probe = &self.stages.probe;
         let parts: Vec<(ParticleSums, f64)> = self
             .forces
             .par_chunks_mut(CHUNK)
-            .zip(probe.par_chunks(CHUNK))
             .enumerate()
-            .map(|(k, (fs, w))| {
+            .map(|(k, fs)| {
                 let sums = take_chunk(scratch, k, fs);
-                let mut unchanged = w.to_vec();
-                take_probe(scratch, k, &mut unchanged, 1.0);
                 (sums, take_stiffness(scratch, k, fs.len()))
             })
             .collect();
