@@ -109,7 +109,7 @@ pub fn integrator_line(c: &RunConfig) -> String {
 }
 
 /// `softjam-sim inspect`.
-pub fn inspect(path: &Path) -> Result<()> {
+pub fn inspect(path: &Path, verify: bool) -> Result<()> {
     let r = Replay::open(path)?;
     let h = r.header();
     let st = r.stats()?;
@@ -152,6 +152,13 @@ pub fn inspect(path: &Path) -> Result<()> {
         (None, true) => println!("finished    yes (summary, chunk index and statistics present)"),
         (None, false) => println!("finished    no: no summary section (recover it with `softjam-sim recover`)"),
         (Some(why), _) => println!("finished    no: {why}\n            (`softjam-sim recover` rewrites the readable part with a summary; `resume` continues from its last checkpoint)"),
+    }
+    if verify {
+        let counts = r
+            .verify()
+            .with_context(|| format!("verifying {}", path.display()))?;
+        let total: u64 = counts.values().sum();
+        println!("verified    all {total} messages decode");
     }
     Ok(())
 }

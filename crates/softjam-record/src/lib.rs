@@ -4,6 +4,7 @@
 
 mod fail_stop;
 pub mod recorder;
+mod records;
 pub mod replay;
 pub mod topics;
 

@@ -2,11 +2,11 @@
 //! stays bounded by one decompressed chunk and one decoded frame. A truncated file (a killed
 //! run) yields everything up to its last complete chunk, then a [`ReplayError::Truncated`].
 
+use crate::records::{Data, Item, Records};
 use crate::topics;
 use prost::Message;
 use softjam_core::{Checkpoint, Diagnostics, Frame};
 use softjam_schema::{convert, wire, WireError};
-use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -20,8 +20,8 @@ pub enum ReplayError {
     },
     #[error("{path} is not an MCAP recording: {reason}")]
     NotMcap { path: String, reason: String },
-    #[error("{path} has no softjam run header (topic /header): not a softjam recording, or cut before its first chunk")]
-    NoHeader { path: String },
+    #[error("{path} has no softjam run header (topic /header): {reason}")]
+    NoHeader { path: String, reason: String },
     #[error("{path} is truncated or corrupt after {messages} readable messages (last readable t = {last_t}): {reason}")]
     Truncated {
         path: String,
@@ -111,10 +111,26 @@ fn check_header(h: &wire::RunHeader, path: &str) -> Result<(), ReplayError> {
     Ok(())
 }
 
+/// The bytes of a recording: a mapped file, or bytes already in memory.
+enum Bytes {
+    Map(memmap2::Mmap),
+    Owned(Vec<u8>),
+}
+
+impl std::ops::Deref for Bytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            Bytes::Map(m) => m,
+            Bytes::Owned(v) => v,
+        }
+    }
+}
+
 /// An open recording.
 pub struct Replay {
     path: PathBuf,
-    map: memmap2::Mmap,
+    map: Bytes,
     header: wire::RunHeader,
     finished: bool,
 }
@@ -134,7 +150,15 @@ fn map_file(path: &Path) -> Result<memmap2::Mmap, ReplayError> {
 
 impl Replay {
     pub fn open(path: &Path) -> Result<Self, ReplayError> {
-        let map = map_file(path)?;
+        Self::from_source(path, Bytes::Map(map_file(path)?))
+    }
+
+    /// A recording held in memory; `name` stands for its path in messages.
+    pub fn from_bytes(bytes: Vec<u8>, name: &str) -> Result<Self, ReplayError> {
+        Self::from_source(Path::new(name), Bytes::Owned(bytes))
+    }
+
+    fn from_source(path: &Path, map: Bytes) -> Result<Self, ReplayError> {
         let p = path.display().to_string();
         if map.len() < 8 || &map[..8] != mcap::MAGIC {
             return Err(ReplayError::NotMcap {
@@ -157,8 +181,17 @@ impl Replay {
         let h = match first {
             Some(Ok(s)) => wire::RunHeader::decode(s.data.as_slice())
                 .map_err(|e| r.decode_err(topics::HEADER, s.log_time, e))?,
-            Some(Err(ReplayError::Truncated { .. })) | None => {
-                return Err(ReplayError::NoHeader { path: p })
+            None => {
+                return Err(ReplayError::NoHeader {
+                    path: p,
+                    reason: "not a softjam recording, or cut before its first chunk".into(),
+                })
+            }
+            Some(Err(ReplayError::Truncated { reason, .. })) => {
+                return Err(ReplayError::NoHeader {
+                    path: p,
+                    reason: format!("the file is cut or corrupt before it: {reason}"),
+                })
             }
             Some(Err(e)) => return Err(e),
         };
@@ -204,51 +237,57 @@ impl Replay {
         &'a self,
         keep: impl Fn(&str) -> bool + 'a,
     ) -> Result<
-        impl Iterator<
-                Item = Result<(Arc<str>, mcap::records::MessageHeader, Cow<'a, [u8]>), ReplayError>,
-            > + 'a,
+        impl Iterator<Item = Result<(Arc<str>, mcap::records::MessageHeader, Data<'a>), ReplayError>>
+            + 'a,
         ReplayError,
     > {
         let p = self.path.display().to_string();
-        let mut stream = mcap::read::RawMessageStream::new_with_options(
-            &self.map,
-            mcap::read::Options::IgnoreEndMagic.into(),
-        )
-        .map_err(|e| ReplayError::NotMcap {
-            path: p.clone(),
-            reason: e.to_string(),
-        })?;
+        let mut records = Records::new(&self.map);
         let mut topics: HashMap<u16, Option<Arc<str>>> = HashMap::new();
         let (mut done, mut count, mut last_t) = (false, 0u64, f64::NAN);
         Ok(std::iter::from_fn(move || loop {
             if done {
                 return None;
             }
-            match stream.next()? {
-                Err(e) => {
+            let item = match records.next() {
+                None => {
+                    done = true;
+                    return None;
+                }
+                Some(Err(reason)) => {
                     done = true;
                     return Some(Err(ReplayError::Truncated {
                         path: p.clone(),
                         messages: count,
                         last_t,
-                        reason: e.to_string(),
+                        reason,
                     }));
                 }
-                Ok(m) => {
+                Some(Ok(item)) => item,
+            };
+            match item {
+                Item::Channel { id, topic } => {
+                    let topic = Some(Arc::<str>::from(topic)).filter(|t| keep(t));
+                    topics.insert(id, topic);
+                }
+                Item::Message { header, data } => {
                     count += 1;
-                    last_t = m.header.log_time as f64 * 1e-9;
-                    let id = m.header.channel_id;
-                    let topic = topics
-                        .entry(id)
-                        .or_insert_with(|| {
-                            stream
-                                .get_channel(id)
-                                .map(|c| Arc::<str>::from(c.topic.as_str()))
-                                .filter(|t| keep(t))
-                        })
-                        .clone();
-                    if let Some(t) = topic {
-                        return Some(Ok((t, m.header, m.data)));
+                    last_t = header.log_time as f64 * 1e-9;
+                    match topics.get(&header.channel_id) {
+                        Some(Some(t)) => return Some(Ok((t.clone(), header, data))),
+                        Some(None) => {}
+                        None => {
+                            done = true;
+                            return Some(Err(ReplayError::Truncated {
+                                path: p.clone(),
+                                messages: count - 1,
+                                last_t,
+                                reason: format!(
+                                    "a message on channel {} comes before any channel record with that id (corrupt data)",
+                                    header.channel_id
+                                ),
+                            }));
+                        }
                     }
                 }
             }
@@ -264,7 +303,7 @@ impl Replay {
                 topic: topic.to_string(),
                 log_time: h.log_time,
                 sequence: h.sequence,
-                data: data.into_owned(),
+                data: data.into_vec(),
             })
         }))
     }
@@ -453,6 +492,51 @@ impl Replay {
             topic: topic.into(),
             hint: hint.into(),
         }
+    }
+
+    /// Decodes every message of every softjam topic, as the readers do, and stops at the first
+    /// that does not decode (a truncated file included); the counts of what was read.
+    pub fn verify(&self) -> Result<BTreeMap<String, u64>, ReplayError> {
+        match self.dim() {
+            2 => self.verify_d::<2>(),
+            _ => self.verify_d::<3>(),
+        }
+    }
+
+    fn verify_d<const D: usize>(&self) -> Result<BTreeMap<String, u64>, ReplayError> {
+        let mut counts = BTreeMap::new();
+        let wire_err = |source| ReplayError::Wire {
+            path: self.path.display().to_string(),
+            source,
+        };
+        for m in self.raw(|_| true)? {
+            let (topic, h, data) = m?;
+            let t = h.log_time;
+            match &*topic {
+                topics::FRAMES => drop(self.decode_frame::<D>(&data, t)?),
+                topics::TRACERS => {
+                    let w = wire::TracerSample::decode(&*data)
+                        .map_err(|e| self.decode_err(&topic, t, e))?;
+                    convert::tracers_from_wire::<D>(&w).map_err(wire_err)?;
+                }
+                topics::CHECKPOINTS => {
+                    let w = wire::Checkpoint::decode(&*data)
+                        .map_err(|e| self.decode_err(&topic, t, e))?;
+                    convert::checkpoint_from_wire::<D>(&w).map_err(wire_err)?;
+                }
+                topics::DIAGNOSTICS => {
+                    let w = wire::Diagnostics::decode(&*data)
+                        .map_err(|e| self.decode_err(&topic, t, e))?;
+                    convert::diagnostics_from_wire(&w);
+                }
+                topics::HEADER => {
+                    wire::RunHeader::decode(&*data).map_err(|e| self.decode_err(&topic, t, e))?;
+                }
+                _ => {}
+            }
+            *counts.entry(topic.to_string()).or_insert(0) += 1;
+        }
+        Ok(counts)
     }
 
     /// Counts, time span and sizes, from one pass over the readable messages.

@@ -364,3 +364,164 @@ fn corrupt_values_are_named_not_panics() {
         assert!(e.contains("box_side") || e.contains("positions"), "{e}");
     }
 }
+
+/// The top-level records of an MCAP file: (opcode, offset of the record, length of its body).
+fn records(b: &[u8]) -> Vec<(u8, usize, usize)> {
+    let (mut i, mut out) = (8, Vec::new());
+    while i + 9 <= b.len() {
+        let len = u64::from_le_bytes(b[i + 1..i + 9].try_into().expect("8")) as usize;
+        out.push((b[i], i, len));
+        if b[i] == 0x0F {
+            break;
+        }
+        i += 9 + len;
+    }
+    out
+}
+
+const CHUNK: u8 = 0x06;
+/// Offsets inside a chunk's body: start and end time, then the uncompressed size and CRC.
+const UNCOMPRESSED_SIZE: usize = 16;
+const UNCOMPRESSED_CRC: usize = 24;
+
+/// A recording as the recorder writes it, with frames, diagnostics and a checkpoint.
+fn sample_recording(compression: Compression) -> Vec<u8> {
+    let path = tmp(&format!("sample-{compression:?}.mcap"));
+    let opts = RecordOptions {
+        compression,
+        chunk_size: 16 << 10,
+        ..RecordOptions::default()
+    };
+    let r = Recorder::<2>::create(&path, &header(200), &opts).expect("create");
+    for k in 0..8 {
+        r.diagnostics(&diag(k)).expect("diag");
+        r.frame(frame(200, k)).expect("frame");
+    }
+    let n = 200;
+    r.checkpoint(&Checkpoint::<2> {
+        step: 8,
+        t: 4.0,
+        box_side: 10.0,
+        skin: 0.3,
+        ids: (0..n as u32).collect(),
+        radii: header(n).radii,
+        positions: frame(n, 8).positions,
+        images: vec![[0, 0]; n],
+        build_positions: frame(n, 8).positions,
+        builds: 3,
+        previous: None,
+        forces: vec![[0.0, 0.0]; n],
+        step_state: softjam_core::StepState::default(),
+        probe: Vec::new(),
+    })
+    .expect("checkpoint");
+    r.finish().expect("finish");
+    std::fs::read(&path).expect("read back")
+}
+
+/// Everything a reader of a recording does, on one file; errors are fine, panics are not.
+fn read_everything(bytes: Vec<u8>) -> Result<(), ReplayError> {
+    let r = Replay::from_bytes(bytes, "corrupt.mcap")?;
+    let _ = r.stats();
+    let _ = r.diagnostics(true);
+    let _ = r.last_checkpoint::<2>();
+    let _ = r.frame_nearest::<2>(2.0);
+    if let Ok(frames) = r.frames::<2>() {
+        frames.for_each(drop);
+    }
+    r.verify().map(drop)
+}
+
+/// SplitMix64: the corruptions are the same on every run.
+fn splitmix(s: &mut u64) -> u64 {
+    *s = s.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    let mut z = *s;
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A user's experiment, as a test: copies of a recording with 1–16 random bytes changed (every
+/// tenth also cut short), for each compression, and once more with the chunk CRCs zeroed so
+/// that the garbage reaches the decompressors and the protobuf decoders. Before the replay
+/// bounded its own chunk reading, about one copy in ten aborted the process ("memory
+/// allocation of 2363334597645973401 bytes failed").
+#[test]
+fn corrupted_copies_are_errors_not_aborts() {
+    let mut seed = 7u64;
+    for c in [Compression::Zstd, Compression::Lz4, Compression::None] {
+        let good = sample_recording(c);
+        read_everything(good.clone()).expect("the intact file verifies");
+        for zero_crcs in [false, true] {
+            let mut base = good.clone();
+            if zero_crcs {
+                for (op, at, _) in records(&good) {
+                    if op == CHUNK {
+                        base[at + 9 + UNCOMPRESSED_CRC..at + 13 + UNCOMPRESSED_CRC].fill(0);
+                    }
+                }
+                read_everything(base.clone()).expect("a file without CRCs verifies");
+            }
+            let mut errors = 0;
+            for k in 0..60 {
+                let mut b = base.clone();
+                for _ in 0..1 + splitmix(&mut seed) % 16 {
+                    let i = (splitmix(&mut seed) % b.len() as u64) as usize;
+                    b[i] = splitmix(&mut seed) as u8;
+                }
+                if k % 10 == 0 {
+                    b.truncate((splitmix(&mut seed) % b.len() as u64) as usize);
+                }
+                errors += usize::from(read_everything(b).is_err());
+            }
+            assert!(
+                errors > 10,
+                "{c:?}: only {errors} of 60 corrupt copies failed to verify"
+            );
+        }
+    }
+}
+
+/// A chunk header that claims 2⁶² uncompressed bytes, and a record inside an uncompressed
+/// chunk that claims 2⁶² bytes, are named as corrupt before anything is allocated.
+#[test]
+fn corrupt_lengths_are_refused_before_allocating() {
+    let good = sample_recording(Compression::Zstd);
+    let chunks: Vec<_> = records(&good)
+        .into_iter()
+        .filter(|r| r.0 == CHUNK)
+        .collect();
+    assert!(chunks.len() > 2, "{} chunks", chunks.len());
+    // The last chunk (frames), then every chunk: the one with the header too.
+    let mut b = good.clone();
+    let at = chunks[chunks.len() - 1].1 + 9 + UNCOMPRESSED_SIZE;
+    b[at..at + 8].copy_from_slice(&(1u64 << 62).to_le_bytes());
+    let e = read_everything(b).expect_err("refused").to_string();
+    assert!(e.contains("corrupt size"), "{e}");
+    let mut b = good.clone();
+    for (_, at, _) in &chunks {
+        let at = at + 9 + UNCOMPRESSED_SIZE;
+        b[at..at + 8].copy_from_slice(&(1u64 << 62).to_le_bytes());
+    }
+    let e = read_everything(b).expect_err("refused").to_string();
+    assert!(
+        e.contains("no softjam run header") && e.contains("corrupt size"),
+        "{e}"
+    );
+
+    let good = sample_recording(Compression::None);
+    let (_, at, _) = records(&good)
+        .into_iter()
+        .filter(|r| r.0 == CHUNK)
+        .last()
+        .expect("a chunk");
+    let mut b = good.clone();
+    b[at + 9 + UNCOMPRESSED_CRC..at + 13 + UNCOMPRESSED_CRC].fill(0);
+    // The chunk body: times, size, CRC, compression string (4-byte length + bytes), then the
+    // records' length and the first record (opcode, then its length).
+    let comp_len = u32::from_le_bytes(b[at + 37..at + 41].try_into().expect("4")) as usize;
+    let first = at + 41 + comp_len + 8;
+    b[first + 1..first + 9].copy_from_slice(&(1u64 << 62).to_le_bytes());
+    let e = read_everything(b).expect_err("refused").to_string();
+    assert!(e.contains("claims"), "{e}");
+}

@@ -46,7 +46,13 @@ enum Cmd {
         view: softjam_cli::viewer::ViewArgs,
     },
     /// Print a recording's header, topics, counts, time span, compression and whether it was finished.
-    Inspect { file: PathBuf },
+    Inspect {
+        file: PathBuf,
+        /// Also decode every message (frames, tracers, checkpoints, diagnostics) and fail at
+        /// the first that does not.
+        #[arg(long)]
+        verify: bool,
+    },
     /// Rewrite the readable part of an interrupted or damaged recording with a summary.
     Recover { input: PathBuf, output: PathBuf },
     /// Continue a recording from its last checkpoint, in the same file or in a new one.
@@ -103,7 +109,7 @@ fn real_main() -> Result<()> {
             })?;
             summary(&o)
         }
-        Cmd::Inspect { file } => recording::inspect(&file),
+        Cmd::Inspect { file, verify } => recording::inspect(&file, verify),
         Cmd::Recover { input, output } => recording::recover(&input, &output),
         Cmd::Resume { input, out, quiet } => {
             let stop = stop_flag()?;
