@@ -9,7 +9,7 @@
 //! slices of it. A chunk cut by the end of the file (a killed run) gives the whole records
 //! that its available bytes decompress to, then the reason the file ends.
 
-use mcap::records::{MessageHeader, Record};
+use mcap::records::MessageHeader;
 use std::io::Read;
 use std::ops::{Deref, Range};
 use std::sync::Arc;
@@ -305,14 +305,20 @@ fn record<'a, 'b>(
                 data: data(&body[MESSAGE_HEADER_LEN..]),
             }))
         }
-        OP_CHANNEL => match mcap::parse_record(op, body) {
-            Ok(Record::Channel(c)) => Ok(Some(Item::Channel {
-                id: c.id,
-                topic: c.topic,
-            })),
-            Ok(_) => Ok(None),
-            Err(e) => Err(format!("a channel record does not parse: {e}")),
-        },
+        // By hand: mcap's parser reserves a string's claimed length before reading it.
+        OP_CHANNEL => {
+            let bad = || "a channel record is cut short or its topic is not UTF-8".to_string();
+            let id = u16::from_le_bytes(body.get(0..2).ok_or_else(bad)?.try_into().expect("2"));
+            let n = u32::from_le_bytes(body.get(4..8).ok_or_else(bad)?.try_into().expect("4"));
+            let topic = body
+                .get(8..8 + n as usize)
+                .and_then(|t| std::str::from_utf8(t).ok())
+                .ok_or_else(bad)?;
+            Ok(Some(Item::Channel {
+                id,
+                topic: topic.to_string(),
+            }))
+        }
         _ => Ok(None),
     }
 }

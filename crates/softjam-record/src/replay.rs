@@ -135,6 +135,23 @@ pub struct Replay {
     finished: bool,
 }
 
+/// True when the file ends with the closing magic bytes after a footer that points at a
+/// summary section. Read by hand: mcap's summary parser reserves the lengths it reads.
+fn has_summary(b: &[u8]) -> bool {
+    // The footer: opcode 0x02, length 20, summary start, summary offset start, CRC.
+    const FOOTER: usize = 1 + 8 + 20;
+    let Some(at) = b.len().checked_sub(8 + FOOTER).filter(|&at| at >= 8) else {
+        return false;
+    };
+    let footer = &b[at..at + FOOTER];
+    let summary_start = u64::from_le_bytes(footer[9..17].try_into().expect("8 bytes"));
+    &b[b.len() - 8..] == mcap::MAGIC
+        && footer[0] == 0x02
+        && footer[1..9] == 20u64.to_le_bytes()
+        && summary_start >= 8
+        && summary_start < at as u64
+}
+
 fn map_file(path: &Path) -> Result<memmap2::Mmap, ReplayError> {
     let io = |source| ReplayError::Io {
         path: path.display().to_string(),
@@ -166,9 +183,7 @@ impl Replay {
                 reason: "it does not start with the MCAP magic bytes".into(),
             });
         }
-        let finished = map.len() >= 16
-            && &map[map.len() - 8..] == mcap::MAGIC
-            && matches!(mcap::Summary::read(&map), Ok(Some(_)));
+        let finished = has_summary(&map);
         let mut r = Self {
             path: path.to_path_buf(),
             map,

@@ -12,6 +12,10 @@ fn varint(b: &[u8], at: &mut usize) -> Option<u64> {
     for shift in (0..64).step_by(7) {
         let byte = *b.get(*at)?;
         *at += 1;
+        // The tenth byte holds bit 63 only; more is not a varint (prost says so too).
+        if shift == 63 && byte > 1 {
+            return None;
+        }
         v |= u64::from(byte & 0x7f) << shift;
         if byte < 0x80 {
             return Some(v);
@@ -197,6 +201,23 @@ pub fn frame_from_bytes<const D: usize>(
     }
 }
 
+/// The fast reader against prost + `convert` on one message: `Ok` when both give the same
+/// frame (compared as Debug text, which tells -0.0 from 0.0 and matches NaN with NaN) or both
+/// an error. What the differential fuzz target (`fuzz/`) and its regression test check.
+pub fn agrees_with_prost<const D: usize>(msg: &[u8], radii: &[f64]) -> Result<(), String> {
+    let fast = frame_from_bytes::<D>(msg, radii).map_err(|e| e.to_string());
+    let slow = wire::Frame::decode(msg)
+        .map_err(|e| e.to_string())
+        .and_then(|w| convert::frame_from_wire::<D>(&w, radii).map_err(|e| e.to_string()));
+    match (&fast, &slow) {
+        (Ok(a), Ok(b)) if format!("{a:?}") == format!("{b:?}") => Ok(()),
+        (Err(_), Err(_)) => Ok(()),
+        _ => Err(format!(
+            "the decoders disagree: fast {fast:?}, prost {slow:?}"
+        )),
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum FrameError {
     #[error(transparent)]
@@ -260,5 +281,19 @@ mod tests {
         let bytes = convert::frame_to_wire(&bad, false, None).encode_to_vec();
         let e = frame_from_bytes::<2>(&bytes, &f.radii).expect_err("box side 0");
         assert!(e.to_string().contains("box_side"), "{e}");
+    }
+
+    /// Found by the differential fuzz target: a step whose varint has a tenth byte above 1
+    /// was read (bits past 63 dropped) by the fast decoder and refused by prost.
+    #[test]
+    fn an_overlong_varint_is_refused_as_prost_refuses_it() {
+        let f = frame();
+        let mut b = Vec::new();
+        b.push(0x08); // field 1 (step), varint
+        b.extend_from_slice(&[0xff; 9]);
+        b.push(0x7f);
+        b.extend(convert::frame_to_wire(&f, false, None).encode_to_vec());
+        assert!(frame_from_bytes::<2>(&b, &f.radii).is_err());
+        agrees_with_prost::<2>(&b, &f.radii).expect("both refuse it");
     }
 }

@@ -215,14 +215,25 @@ fn read_parquet<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>
 }
 
 fn read_csv<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
-    let fail = |reason: String| ConfigError::InitFile {
+    let file = std::fs::File::open(path).map_err(|e| ConfigError::InitFile {
         path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    csv_table::<D>(std::io::BufReader::new(file), &path.display().to_string())
+}
+
+/// An initial table in CSV from any reader (`name` stands for the file in messages).
+pub fn csv_table<const D: usize>(
+    input: impl std::io::Read,
+    name: &str,
+) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
+    let fail = |reason: String| ConfigError::InitFile {
+        path: name.to_string(),
         reason,
     };
     let mut rd = csv::ReaderBuilder::new()
         .trim(csv::Trim::All)
-        .from_path(path)
-        .map_err(|e| fail(e.to_string()))?;
+        .from_reader(input);
     let headers = rd.headers().map_err(|e| fail(e.to_string()))?.clone();
     let axes = ["x", "y", "z"];
     let col = |name: &str| {
