@@ -17,11 +17,35 @@ fn sibling(name: &str) -> Result<PathBuf> {
 }
 
 fn exec(mut c: Command, what: &str) -> Result<()> {
+    die_with_parent(&mut c);
     let o = c.output().with_context(|| format!("cannot start {what}"))?;
     if !o.status.success() {
         bail!("{what} failed:\n{}", String::from_utf8_lossy(&o.stderr));
     }
     Ok(())
+}
+
+/// A simulator or analysis that outlives a killed pipeline would go on writing into the
+/// folder while a rerun writes the same files: on Linux the child gets SIGKILL when the
+/// pipeline (the thread that started it, which waits for it) dies, however it dies.
+fn die_with_parent(c: &mut Command) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::process::CommandExt;
+        // SAFETY: runs in the child between fork and exec; prctl is async-signal-safe and
+        // touches no memory shared with the parent.
+        #[allow(unsafe_code)]
+        unsafe {
+            c.pre_exec(|| {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) == -1 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = c;
 }
 
 struct Dirs {
@@ -100,6 +124,41 @@ fn check_analysis_args(kind: &str, args: &[String]) -> Result<()> {
     }
 }
 
+/// One pipeline at a time in an output folder: a second one would redo the first's work
+/// beside it and race on its tables. The lock (an advisory lock on `<out>/.lock`, holding
+/// the pid for the message) goes with the process, however it ends, so a killed run leaves
+/// nothing to clean up.
+fn lock_out(out: &Path) -> Result<std::fs::File> {
+    use std::io::Write;
+    let path = out.join(".lock");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .read(true)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("cannot open {}", path.display()))?;
+    match f.try_lock() {
+        Ok(()) => {
+            f.set_len(0)
+                .and_then(|()| writeln!(f, "{}", std::process::id()))
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            Ok(f)
+        }
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let holder = std::fs::read_to_string(&path).unwrap_or_default();
+            anyhow::bail!(
+                "{} is in use by another softjam-pipeline run (pid {}): wait for it, or give this one another --out",
+                out.display(),
+                holder.trim()
+            )
+        }
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(e).with_context(|| format!("cannot lock {}", path.display()))
+        }
+    }
+}
+
 pub fn run(file: &Path, out: Option<&Path>, sets: &[String], opt: RunOptions) -> Result<()> {
     let plan = load(file, sets)?;
     for a in &plan.analyses {
@@ -153,6 +212,11 @@ pub fn run(file: &Path, out: Option<&Path>, sets: &[String], opt: RunOptions) ->
     for p in [&d.runs, &d.tables, &d.figures] {
         std::fs::create_dir_all(p).with_context(|| format!("cannot create {}", p.display()))?;
     }
+    // Slurm's --only-run tasks share the folder by design; a whole pipeline holds it.
+    let _lock = match opt.only_run {
+        None => Some(lock_out(&out)?),
+        Some(_) => None,
+    };
     let mut wall: BTreeMap<String, f64> = previous_walls(&out.join("manifest.json"));
     // Runs: as many at once as there are cores, each with an equal share of threads.
     if let Some(k) = opt.only_run {

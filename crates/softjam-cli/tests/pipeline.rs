@@ -232,3 +232,129 @@ fn a_resimulated_run_is_analysed_again() {
     );
     assert_eq!(table(&out), before);
 }
+
+/// Two pipelines on one --out: the second says the folder is in use (with the holder's pid)
+/// and leaves it alone; the first finishes as if it ran alone (its tables equal a run in a
+/// folder of its own, byte for byte).
+#[test]
+fn a_second_pipeline_on_the_same_folder_is_refused() {
+    let d = dir().join("lock");
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("dir");
+    let file = d.join("p.toml");
+    std::fs::write(&file, BASE.replace("t_end = 30.0", "t_end = 3000.0")).expect("write");
+    let out = d.join("out");
+    let mut first = Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
+        .args(["run", "--out"])
+        .arg(&out)
+        .arg(&file)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let lock = out.join(".lock");
+    let t0 = std::time::Instant::now();
+    while !std::fs::read_to_string(&lock).is_ok_and(|s| s.ends_with('\n')) {
+        assert!(t0.elapsed().as_secs() < 60, "no lock file");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let second = run_pipeline(&file, &out);
+    let e = String::from_utf8_lossy(&second.stderr);
+    let pid = first.id().to_string();
+    assert!(
+        !second.status.success() && e.contains("in use") && e.contains(&pid),
+        "{e}"
+    );
+    assert!(first.wait().expect("wait").success());
+    let alone = d.join("alone");
+    pipeline(&file, &alone);
+    for t in ["decay.parquet", "msd.parquet"] {
+        let a = std::fs::read(out.join("tables").join(t)).expect("table");
+        let b = std::fs::read(alone.join("tables").join(t)).expect("table");
+        assert!(a == b, "{t} differs");
+    }
+    // The lock went with the process: a rerun takes the folder and finds everything done.
+    let again = pipeline(&file, &out);
+    assert!(!again.contains("started"), "{again}");
+}
+
+/// A pipeline killed with SIGKILL at random moments and rerun each time ends with the same
+/// tables and figures, byte for byte, as a clean run. A rerun that finishes before its kill
+/// is compared, and the folder started afresh, until ten kills have landed.
+#[test]
+fn a_pipeline_killed_anywhere_and_rerun_equals_a_clean_run() {
+    let d = dir().join("kill");
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("dir");
+    let file = d.join("p.toml");
+    std::fs::write(&file, BASE.replace("t_end = 30.0", "t_end = 300.0")).expect("write");
+    let clean = d.join("clean");
+    let t0 = std::time::Instant::now();
+    pipeline(&file, &clean);
+    let full_ms = t0.elapsed().as_millis() as u64;
+    let same_as_clean = |out: &Path, kills: u32| {
+        for sub in ["tables", "figures"] {
+            for rel in files_under(&clean.join(sub)) {
+                let a = std::fs::read(clean.join(sub).join(&rel)).expect("clean");
+                let b = std::fs::read(out.join(sub).join(&rel))
+                    .unwrap_or_else(|_| panic!("{sub}/{rel:?} missing after {kills} kills"));
+                assert!(a == b, "{sub}/{rel:?} differs after {kills} kills");
+            }
+        }
+    };
+    let out = d.join("killed");
+    let (mut seed, mut kills, mut finished) = (5u64, 0u32, 0u32);
+    for _ in 0..60 {
+        if kills >= 10 {
+            break;
+        }
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let after = (seed >> 33) % full_ms.max(1);
+        let mut child = Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
+            .args(["run", "--out"])
+            .arg(&out)
+            .arg(&file)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("spawn");
+        std::thread::sleep(std::time::Duration::from_millis(after));
+        if child.try_wait().expect("poll").is_none() {
+            // The pipeline only, as `kill -9` or the OOM killer would: the simulator or
+            // analysis it started must not outlive it.
+            let _ = child.kill();
+            let _ = child.wait();
+            kills += 1;
+        } else {
+            assert!(child.wait().expect("wait").success(), "a rerun failed");
+            same_as_clean(&out, kills);
+            finished += 1;
+            std::fs::remove_dir_all(&out).expect("start afresh");
+        }
+    }
+    pipeline(&file, &out);
+    same_as_clean(&out, kills);
+    assert!(
+        kills >= 10,
+        "only {kills} kills landed ({finished} reruns finished first)"
+    );
+}
+
+/// Every file below `root`, as paths relative to it, sorted.
+fn files_under(root: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    let mut todo = vec![PathBuf::new()];
+    while let Some(rel) = todo.pop() {
+        for e in std::fs::read_dir(root.join(&rel)).expect("dir").flatten() {
+            let r = rel.join(e.file_name());
+            if e.path().is_dir() {
+                todo.push(r);
+            } else {
+                out.push(r);
+            }
+        }
+    }
+    out.sort();
+    out
+}

@@ -323,7 +323,10 @@ pub struct RunConfig {
     /// Stop after this many steps even before t_end.
     pub steps: Option<u64>,
     pub skin: f64,
-    /// Worker threads; 0 = all cores.
+    /// Worker threads; 0 = all cores. How to run, not what: results are the same bits for
+    /// any count, so it is read but not written back (a recording's header, and with it the
+    /// recording's bytes, does not depend on the machine's cores).
+    #[serde(skip_serializing)]
     pub threads: usize,
     pub init: InitConfig,
     pub frames: FramesConfig,
