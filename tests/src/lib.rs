@@ -32,9 +32,31 @@ pub fn temp_dir(name: &str) -> PathBuf {
 pub fn client(var: &str, how: &str) -> Option<std::ffi::OsString> {
     let v = std::env::var_os(var);
     if v.is_none() {
-        eprintln!("skipped: {var} is not set ({how})");
+        skip(&format!("{var} is not set ({how})"));
     }
     v
+}
+
+/// Says on stderr that the calling test is skipped and why, and appends the line to the file
+/// named by SOFTJAM_SKIPPED (set by scripts/test), so the summary counts it as skipped, not
+/// passed.
+pub fn skip(why: &str) {
+    let test = std::thread::current()
+        .name()
+        .unwrap_or("a test")
+        .to_string();
+    let line = format!("skipped: {test}: {why}");
+    eprintln!("{line}");
+    if let Some(p) = std::env::var_os("SOFTJAM_SKIPPED") {
+        use std::io::Write;
+        if let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(p)
+        {
+            let _ = writeln!(f, "{line}");
+        }
+    }
 }
 
 /// Rerun's command line, from the project venv (`SOFTJAM_RERUN`).

@@ -292,13 +292,11 @@ fn a_pipeline_killed_anywhere_and_rerun_equals_a_clean_run() {
     pipeline(&file, &clean);
     let full_ms = t0.elapsed().as_millis() as u64;
     let same_as_clean = |out: &Path, kills: u32| {
-        for sub in ["tables", "figures"] {
-            for rel in files_under(&clean.join(sub)) {
-                let a = std::fs::read(clean.join(sub).join(&rel)).expect("clean");
-                let b = std::fs::read(out.join(sub).join(&rel))
-                    .unwrap_or_else(|_| panic!("{sub}/{rel:?} missing after {kills} kills"));
-                assert!(a == b, "{sub}/{rel:?} differs after {kills} kills");
-            }
+        for rel in common::files(&clean) {
+            let a = std::fs::read(clean.join(&rel)).expect("clean");
+            let b = std::fs::read(out.join(&rel))
+                .unwrap_or_else(|_| panic!("{rel:?} missing after {kills} kills"));
+            assert!(a == b, "{rel:?} differs after {kills} kills");
         }
     };
     let out = d.join("killed");
@@ -339,22 +337,4 @@ fn a_pipeline_killed_anywhere_and_rerun_equals_a_clean_run() {
         kills >= 10,
         "only {kills} kills landed ({finished} reruns finished first)"
     );
-}
-
-/// Every file below `root`, as paths relative to it, sorted.
-fn files_under(root: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    let mut todo = vec![PathBuf::new()];
-    while let Some(rel) = todo.pop() {
-        for e in std::fs::read_dir(root.join(&rel)).expect("dir").flatten() {
-            let r = rel.join(e.file_name());
-            if e.path().is_dir() {
-                todo.push(r);
-            } else {
-                out.push(r);
-            }
-        }
-    }
-    out.sort();
-    out
 }

@@ -275,3 +275,110 @@ fn inspect_reports_an_unfinished_file_and_a_garbage_one() {
         "{e}"
     );
 }
+
+/// The kill soak: one run with tracers, SIGKILLed at random moments of wall time (during the
+/// run, during `resume` continuing it in place, and during `recover`), resumed after each
+/// kill; the final recording equals the uninterrupted one message for message (frames,
+/// tracers, diagnostics, checkpoints). `scripts/soak` runs it longer and larger through
+/// SOFTJAM_SOAK_KILLS, SOFTJAM_SOAK_N and SOFTJAM_SOAK_T (t_end).
+#[test]
+fn a_run_killed_again_and_again_resumes_to_the_uninterrupted_recording() {
+    let env = |k: &str, d: u64| {
+        std::env::var(k)
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(d)
+    };
+    let (kills_wanted, n) = (env("SOFTJAM_SOAK_KILLS", 10), env("SOFTJAM_SOAK_N", 8192));
+    let t_end = env("SOFTJAM_SOAK_T", 600);
+    let name = "soak";
+    let cfg = tmp(name).with_extension("toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "version = 1\nn = {n}\nt_end = {t_end}.0\nseed = 6\n[frames]\nper_decade = 5\n\
+             [record]\ncheckpoint_every_steps = 500\ncheckpoint_every_seconds = 0.0\n\
+             flush_seconds = 0.05\nchunk_size = 65536\n\
+             [record.tracers]\ncount = 8\nevery = 10\n"
+        ),
+    )
+    .expect("config");
+    let a = tmp(&format!("{name}-a.mcap"));
+    let t0 = Instant::now();
+    full_run(&cfg, &a);
+    let full_ms = t0.elapsed().as_millis() as u64;
+    let b = tmp(&format!("{name}-b.mcap"));
+    let _ = std::fs::remove_file(&b);
+    let mut seed = SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map_or(1, |d| d.as_nanos() as u64);
+    eprintln!("soak: N = {n}, {kills_wanted} kills, seed {seed}, full run {full_ms} ms");
+    let mut next = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        seed >> 33
+    };
+    // Start the run, then resume it in place until it finishes, killing at random moments.
+    let (mut kills, mut started, mut attempts) = (0, false, 0);
+    loop {
+        attempts += 1;
+        assert!(
+            attempts < 20 * kills_wanted + 20,
+            "{kills} kills in {attempts} tries"
+        );
+        let mut c = bin();
+        if started {
+            c.args(["resume", "--quiet"]).arg(&b);
+        } else {
+            c.args(["run", "--quiet", "--config"])
+                .arg(&cfg)
+                .arg("--out")
+                .arg(&b);
+        }
+        let mut child = c
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn");
+        started = true;
+        if kills >= kills_wanted {
+            let o = child.wait_with_output().expect("wait");
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(next() % full_ms.max(1)));
+        if child.try_wait().expect("poll").is_some() {
+            let o = child.wait_with_output().expect("wait");
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            if Replay::open(&b).expect("open").is_finished() {
+                // Finished before the kill: start afresh so every kill lands mid-run.
+                assert_same(&a, &b);
+                std::fs::remove_file(&b).expect("remove");
+                started = false;
+            }
+            continue;
+        }
+        child.kill().expect("SIGKILL");
+        let _ = child.wait();
+        kills += 1;
+        // Every third kill, also kill a `recover` of the partial file part-way: it writes a
+        // file of its own and must leave the one being resumed as it was.
+        if kills % 3 == 0 {
+            let r = tmp(&format!("{name}-recovered.mcap"));
+            let mut rec = bin()
+                .arg("recover")
+                .arg(&b)
+                .arg(&r)
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("recover");
+            std::thread::sleep(Duration::from_millis(next() % 50));
+            let _ = rec.kill();
+            let _ = rec.wait();
+        }
+    }
+    assert_same(&a, &b);
+    eprintln!("soak: {kills} kills survived in {attempts} starts");
+}

@@ -38,7 +38,9 @@ fn files(root: &Path) -> Vec<(PathBuf, Vec<u8>)> {
 #[test]
 fn a_slurm_job_array_gives_the_tables_of_a_local_run() {
     if !slurm_ready() {
-        eprintln!("skipped: no Slurm cluster answers `sinfo` here (scripts/test starts one with scripts/slurm-local when it is root with apt-get)");
+        softjam_tests::skip(
+            "no Slurm cluster answers `sinfo` here (scripts/test starts one with scripts/slurm-local when it is root with apt-get)",
+        );
         return;
     }
     let d = std::env::temp_dir().join(format!("softjam-slurm-{}", std::process::id()));

@@ -104,6 +104,7 @@ pub struct Recorder<const D: usize> {
     failed: Arc<Mutex<Option<String>>>,
     frames: Throttle,
     max_frames: usize,
+    path: PathBuf,
 }
 
 impl<const D: usize> Recorder<D> {
@@ -209,6 +210,7 @@ impl<const D: usize> Recorder<D> {
             failed,
             frames,
             max_frames: opts.frames_in_flight.max(1),
+            path: path.to_path_buf(),
         })
     }
 
@@ -227,7 +229,8 @@ impl<const D: usize> Recorder<D> {
             .ok()
             .and_then(|g| g.clone())
             .unwrap_or_else(|| "writer thread ended".into());
-        RecordError::Stopped(why)
+        // The file in the message: "No space left on device" alone does not say which disk.
+        RecordError::Stopped(format!("writing {}: {why}", self.path.display()))
     }
 
     pub fn diagnostics(&self, d: &Diagnostics) -> Result<(), RecordError> {

@@ -203,7 +203,7 @@ fn checkpoints_round_trip() {
 fn a_failing_disk_is_an_error_not_a_warning() {
     let full = std::path::Path::new("/dev/full");
     if !full.exists() {
-        eprintln!("skipped: /dev/full is not available here");
+        softjam_tests::skip("/dev/full is not available here");
         return;
     }
     let opts = RecordOptions {
