@@ -68,7 +68,7 @@ pub struct Sample {
     pub data: Vec<u8>,
 }
 
-/// What every reader relies on: d = 2 or 3, a usable box, one finite positive radius per
+/// What every reader relies on: a format this build reads, d = 2 or 3, a usable box, one finite positive radius per
 /// particle, tracer ids among the particles.
 fn check_header(h: &wire::RunHeader, path: &str) -> Result<(), ReplayError> {
     let bad = |field, value: String, allowed: String| ReplayError::BadHeader {
@@ -77,6 +77,18 @@ fn check_header(h: &wire::RunHeader, path: &str) -> Result<(), ReplayError> {
         value,
         allowed,
     };
+    let v = softjam_schema::FORMAT_VERSION;
+    if !(1..=v).contains(&h.format_version) {
+        return Err(bad(
+            "format_version",
+            h.format_version.to_string(),
+            format!(
+                "must be 1 ..= {v}, the formats this softjam ({}) reads; the file was written by softjam {:?}",
+                env!("CARGO_PKG_VERSION"),
+                h.softjam_version
+            ),
+        ));
+    }
     if !(h.dim == 2 || h.dim == 3) {
         return Err(bad("dim", h.dim.to_string(), "must be 2 or 3".into()));
     }

@@ -338,6 +338,16 @@ fn corrupt_values_are_named_not_panics() {
     r.finish().expect("finish");
     let e = Replay::open(&path).err().expect("refused").to_string();
     assert!(e.contains("box_side") && e.contains("NaN"), "{e}");
+    // A recording (and so its checkpoints) from a format this build does not know.
+    let mut h = header(4);
+    h.format_version = softjam_schema::FORMAT_VERSION + 1;
+    let r = Recorder::<2>::create(&path, &h, &RecordOptions::default()).expect("create");
+    r.finish().expect("finish");
+    let e = Replay::open(&path).err().expect("refused").to_string();
+    assert!(
+        e.contains("format_version") && e.contains("written by softjam"),
+        "{e}"
+    );
     let mut h = header(4);
     h.tracer_ids = vec![1, 7];
     let r = Recorder::<2>::create(&path, &h, &RecordOptions::default()).expect("create");
