@@ -297,10 +297,27 @@ fn correlation(
     label: &str,
     q: &str,
 ) -> Result<(), FigureError> {
-    let s = by_time(columns(corr, "r", &format!("C_{q}"), Some("t"))?);
+    let s = by_time(at_decades(columns(
+        corr,
+        "r",
+        &format!("C_{q}"),
+        Some("t"),
+    )?));
+    // γ from the analysis's own fit, when it made one (it fits χ_v only).
+    let fit = lstar.with_file_name("l_star_fit.parquet");
+    let gamma = if q == "chi_v" && fit.exists() {
+        let c = read(&fit, &["gamma", "stderr"])?;
+        let first = |k: usize| c.get(k).and_then(|col| col.first()).copied();
+        first(0)
+            .zip(first(1))
+            .map(|(g, se)| format!(", γ = {g:.3} ± {se:.3}"))
+            .unwrap_or_default()
+    } else {
+        String::new()
+    };
     let l: Vec<Series2> = columns(lstar, "t", &format!("l_star_{q}"), None)?
         .into_iter()
-        .map(|(_, v)| (format!("l* of {q}"), v))
+        .map(|(_, v)| (format!("l* of {q}{gamma}"), v))
         .collect();
     save(stem, PAIR, |a| {
         let (left, right) = a.split_horizontally(760);
@@ -331,7 +348,26 @@ fn correlation(
     })
 }
 
-/// The aging MSD per waiting time, and its local exponent ν(Δt).
+/// The curves at t = 10, 100, 1000, … when there are more than five (as the letter shows
+/// C(r) at t = 10², 10³, 10⁴); all of them otherwise, or when none sits on a decade.
+fn at_decades(s: Vec<Series2>) -> Vec<Series2> {
+    if s.len() <= 5 {
+        return s;
+    }
+    let on_decade = |g: &str| {
+        g.parse::<f64>()
+            .is_ok_and(|t| t >= 10.0 && (t.log10() - t.log10().round()).abs() < 1e-6)
+    };
+    let kept: Vec<Series2> = s.iter().filter(|(g, _)| on_decade(g)).cloned().collect();
+    if kept.is_empty() {
+        s
+    } else {
+        kept
+    }
+}
+
+/// The aging MSD per waiting time, its local exponent ν(Δt), and ν against Δt·√⟨v²⟩(t_w),
+/// which collapses the ballistic parts (the letter's Fig. 4b and its insets).
 fn msd(stem: &Path, msd: &Path, nu: &Path, label: &str) -> Result<(), FigureError> {
     let tw = |s: Vec<Series2>| {
         s.into_iter()
@@ -340,8 +376,22 @@ fn msd(stem: &Path, msd: &Path, nu: &Path, label: &str) -> Result<(), FigureErro
     };
     let m = tw(columns(msd, "dt", "msd", Some("t_w"))?);
     let n = tw(columns(nu, "dt", "nu", Some("t_w"))?);
-    save(stem, PAIR, |a| {
-        let (l, r) = split2(a);
+    // √⟨v²⟩(t_w) of each curve, from the MSD table's collapse column.
+    let speed: Vec<(String, f64)> = tw(columns(msd, "dt", "dt_sqrt_v2", Some("t_w"))?)
+        .into_iter()
+        .filter_map(|(g, v)| v.first().map(|&(dt, c)| (g, c / dt)))
+        .collect();
+    let collapsed: Vec<Series2> = n
+        .iter()
+        .map(|(g, v)| {
+            let k = speed.iter().find(|(h, _)| h == g).map_or(f64::NAN, |x| x.1);
+            (g.clone(), v.iter().map(|&(dt, nu)| (dt * k, nu)).collect())
+        })
+        .collect();
+    save(stem, (1500, 500), |a| {
+        let (w, _) = a.dim_in_pixel();
+        let (l, rest) = a.split_horizontally(w / 3);
+        let (mid, r) = rest.split_horizontally(w / 3);
         lines(
             &l,
             &Axes {
@@ -355,7 +405,7 @@ fn msd(stem: &Path, msd: &Path, nu: &Path, label: &str) -> Result<(), FigureErro
             false,
         )?;
         lines(
-            &r,
+            &mid,
             &Axes {
                 title: "local exponent ν(Δt)",
                 x: "Δt",
@@ -364,6 +414,18 @@ fn msd(stem: &Path, msd: &Path, nu: &Path, label: &str) -> Result<(), FigureErro
                 log_y: false,
             },
             &n,
+            false,
+        )?;
+        lines(
+            &r,
+            &Axes {
+                title: "ν against Δt √⟨v²⟩",
+                x: "Δt √⟨v²⟩(t_w)",
+                y: "ν",
+                log_x: true,
+                log_y: false,
+            },
+            &collapsed,
             false,
         )
     })
