@@ -93,6 +93,9 @@ pub(crate) struct Records<'a> {
     /// Why reading ends, once the salvaged part of a chunk cut by the end of the file is read.
     cut: Option<String>,
     done: bool,
+    /// Called with (offset, length) of a compressed chunk's bytes once they are decompressed,
+    /// so the caller can drop them from memory (a mapped file's pages count as resident).
+    release: Box<dyn Fn(usize, usize) + 'a>,
 }
 
 /// A record at `pos` of `bytes`: its opcode and the range of its body, or why it is not whole.
@@ -158,7 +161,7 @@ fn chunk_head(body: &[u8], partial: bool) -> Result<ChunkHead<'_>, String> {
 
 impl<'a> Records<'a> {
     /// `file` starts with the 8 magic bytes, which the caller has checked.
-    pub(crate) fn new(file: &'a [u8]) -> Self {
+    pub(crate) fn new(file: &'a [u8], release: Box<dyn Fn(usize, usize) + 'a>) -> Self {
         Self {
             file,
             at: 8.min(file.len()),
@@ -166,6 +169,7 @@ impl<'a> Records<'a> {
             pos: 0,
             cut: None,
             done: false,
+            release,
         }
     }
 
@@ -248,6 +252,10 @@ impl<'a> Records<'a> {
             Chunk::File(_) => None,
         };
         let chunk = decompress(head.compression, head.size, head.records, spare, partial)?;
+        if let Chunk::Owned(_) = chunk {
+            let at = head.records.as_ptr() as usize - self.file.as_ptr() as usize;
+            (self.release)(at, head.records.len());
+        }
         if head.crc != 0 && !partial {
             let crc = crc32fast::hash(chunk.bytes());
             if crc != head.crc {

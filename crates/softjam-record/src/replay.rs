@@ -129,6 +129,27 @@ enum Bytes {
     Owned(Vec<u8>),
 }
 
+impl Bytes {
+    /// Drops the pages of [at, at + len) from memory: a pass over a recording larger than
+    /// the machine's memory would otherwise keep every page it read resident (and counted in
+    /// the process's RSS) until the kernel needs them. Pages at the range's edges may go too;
+    /// a later read faults them in again from the file.
+    fn release(&self, at: usize, len: usize) {
+        #[cfg(unix)]
+        if let Bytes::Map(m) = self {
+            // SAFETY: the map is a read-only mapping of a file softjam does not write while
+            // reading it; MADV_DONTNEED on it only drops pages, which later reads fault in
+            // again with the same bytes (no private copies exist to be lost).
+            #[allow(unsafe_code)]
+            let _ = unsafe {
+                m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, at, len)
+            };
+        }
+        #[cfg(not(unix))]
+        let _ = (at, len);
+    }
+}
+
 impl std::ops::Deref for Bytes {
     type Target = [u8];
     fn deref(&self) -> &[u8] {
@@ -269,7 +290,7 @@ impl Replay {
         ReplayError,
     > {
         let p = self.path.display().to_string();
-        let mut records = Records::new(&self.map);
+        let mut records = Records::new(&self.map, Box::new(|at, len| self.map.release(at, len)));
         let mut topics: HashMap<u16, Option<Arc<str>>> = HashMap::new();
         let (mut done, mut count, mut last_t) = (false, 0u64, f64::NAN);
         Ok(std::iter::from_fn(move || loop {
