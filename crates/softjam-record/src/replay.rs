@@ -141,9 +141,8 @@ impl Bytes {
             // reading it; MADV_DONTNEED on it only drops pages, which later reads fault in
             // again with the same bytes (no private copies exist to be lost).
             #[allow(unsafe_code)]
-            let _ = unsafe {
-                m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, at, len)
-            };
+            let _ =
+                unsafe { m.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, at, len) };
         }
         #[cfg(not(unix))]
         let _ = (at, len);

@@ -44,7 +44,20 @@ enum Cmd {
     Slurm(softjam_cli::slurm::Args),
 }
 
+/// `softjam-pipeline run … | head` ends quietly when head closes the pipe, as other Unix
+/// tools do, instead of panicking in println! (Rust ignores SIGPIPE). Only here: the other
+/// binaries may hold a Rerun socket, whose closing must not kill a run.
+fn default_sigpipe() {
+    #[cfg(unix)]
+    // SAFETY: the first call in main, before any other thread exists; SIG_DFL is valid.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    default_sigpipe();
     let r: Result<()> = match Cli::parse().cmd {
         Cmd::Run {
             file,
