@@ -420,3 +420,20 @@ fn write_manifest(p: &Path, plan: &Plan, d: &Dirs, wall: &BTreeMap<String, f64>)
     std::fs::write(p, serde_json::to_string_pretty(&m)?)?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    /// The pipeline's list of analysis kinds and the argument parsers here are kept in step:
+    /// a kind the planner accepts but this file cannot check would fail only after the runs.
+    #[test]
+    fn every_pipeline_analysis_kind_has_an_argument_parser() {
+        let unknown = |k: &str| {
+            super::check_analysis_args(k, &[])
+                .is_err_and(|e| e.to_string().contains("unknown analysis kind"))
+        };
+        for k in softjam_pipeline::plan::ANALYSES {
+            assert!(!unknown(k), "{k}");
+        }
+        assert!(unknown("nope"));
+    }
+}

@@ -101,18 +101,29 @@ pub const ANALYSES: [&str; 7] = [
     "intermittency",
     "displacements",
 ];
-pub const FIGURES: [&str; 10] = [
-    "decay",
-    "ensemble_decay",
-    "ensemble_l_star",
-    "speeds",
-    "maps",
-    "arrows",
-    "correlation",
-    "l_star",
-    "msd",
-    "intermittency",
+/// Every figure kind with the analysis whose tables it reads: one list, so a kind cannot be
+/// accepted here and drawn from the wrong tables.
+pub const FIGURE_SOURCES: [(&str, &str); 10] = [
+    ("decay", "decay"),
+    ("ensemble_decay", "decay"),
+    ("ensemble_l_star", "correlate"),
+    ("speeds", "speeds"),
+    ("maps", "fields"),
+    ("arrows", "displacements"),
+    ("correlation", "correlate"),
+    ("l_star", "correlate"),
+    ("msd", "msd"),
+    ("intermittency", "intermittency"),
 ];
+pub const FIGURES: [&str; 10] = {
+    let mut k = [""; 10];
+    let mut i = 0;
+    while i < 10 {
+        k[i] = FIGURE_SOURCES[i].0;
+        i += 1;
+    }
+    k
+};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -243,17 +254,12 @@ fn hash(parts: &[&str]) -> String {
     h.finalize().to_hex()[..16].to_string()
 }
 
-/// The analysis a figure reads.
-fn figure_source(kind: &str) -> &'static str {
-    match kind {
-        "decay" | "ensemble_decay" => "decay",
-        "speeds" => "speeds",
-        "maps" => "fields",
-        "arrows" => "displacements",
-        "correlation" | "l_star" | "ensemble_l_star" => "correlate",
-        "intermittency" => "intermittency",
-        _ => "msd",
-    }
+/// The analysis a figure reads (`None` for a kind that is not one).
+fn figure_source(kind: &str) -> Option<&'static str> {
+    FIGURE_SOURCES
+        .iter()
+        .find(|(k, _)| *k == kind)
+        .map(|(_, source)| *source)
 }
 
 impl Pipeline {
@@ -404,14 +410,8 @@ impl Pipeline {
         }
         let mut figures = Vec::new();
         for f in &self.figure {
-            if !FIGURES.contains(&f.kind.as_str()) {
-                return Err(invalid(
-                    "figure.kind",
-                    &f.kind,
-                    format!("one of {FIGURES:?}"),
-                ));
-            }
-            let src = figure_source(&f.kind);
+            let src = figure_source(&f.kind)
+                .ok_or_else(|| invalid("figure.kind", &f.kind, format!("one of {FIGURES:?}")))?;
             let chosen: Vec<&RunItem> = if f.all_runs() {
                 runs.iter().collect()
             } else {
