@@ -348,6 +348,24 @@ fn one_run(sim: &Path, d: &Dirs, r: &RunItem, threads: usize) -> Result<()> {
     let cfg = d.runs.join(format!("{}.toml", r.key));
     std::fs::write(&cfg, r.config.to_toml()?)?;
     let partial = d.runs.join(format!("{}.mcap.partial", r.key));
+    // A run an earlier execution left unfinished (killed, or the session ended) continues
+    // from its last checkpoint, with the same bits as an uninterrupted run; one that cannot
+    // be resumed is started again.
+    if partial.exists() {
+        let mut c = Command::new(sim);
+        c.args(["resume", "--quiet", "--threads", &threads.to_string()])
+            .arg(&partial);
+        match exec(c, &format!("resume of run {} ({})", r.label, r.key)) {
+            Ok(()) => {
+                std::fs::rename(&partial, d.run(&r.key))?;
+                return Ok(());
+            }
+            Err(e) => {
+                eprintln!("{e:#}\nstarting run {} ({}) again", r.label, r.key);
+                let _ = std::fs::remove_file(&partial);
+            }
+        }
+    }
     let mut c = Command::new(sim);
     c.args([
         "run",

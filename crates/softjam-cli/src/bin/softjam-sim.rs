@@ -63,6 +63,9 @@ enum Cmd {
         out: Option<PathBuf>,
         #[arg(long)]
         quiet: bool,
+        /// Worker threads (0 = all cores); the bits do not depend on it.
+        #[arg(long, default_value_t = 0)]
+        threads: usize,
     },
     /// Print particle-steps per second and peak bytes per particle.
     Bench(softjam_cli::bench::BenchArgs),
@@ -111,9 +114,14 @@ fn real_main() -> Result<()> {
         }
         Cmd::Inspect { file, verify } => recording::inspect(&file, verify),
         Cmd::Recover { input, output } => recording::recover(&input, &output),
-        Cmd::Resume { input, out, quiet } => {
+        Cmd::Resume {
+            input,
+            out,
+            quiet,
+            threads,
+        } => {
             let stop = stop_flag()?;
-            let o = pool(0)?
+            let o = pool(threads)?
                 .install(|| softjam_cli::simulate::resume(&input, out.as_deref(), quiet, stop))?;
             summary(&o)
         }
