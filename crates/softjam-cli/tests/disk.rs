@@ -47,6 +47,16 @@ fn exe(name: &str) -> Command {
     })
 }
 
+fn pipeline(file: &Path, out: &Path) -> Output {
+    exe("pipeline")
+        .arg("run")
+        .arg(file)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .expect("pipeline")
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -125,33 +135,15 @@ fn a_full_disk_fails_clearly_and_loses_nothing() {
     )
     .expect("write");
     let clean = d.join("clean");
-    let o = exe("pipeline")
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(&clean)
-        .output()
-        .expect("pipeline");
+    let o = pipeline(&file, &clean);
     assert!(o.status.success(), "{}", stderr(&o));
     small.resize("1m");
     let out = small.0.join("out");
-    let o = exe("pipeline")
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("pipeline");
+    let o = pipeline(&file, &out);
     let e = stderr(&o);
     assert!(!o.status.success() && !e.contains("panicked"), "{e}");
     small.resize("64m");
-    let o = exe("pipeline")
-        .arg("run")
-        .arg(&file)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("pipeline");
+    let o = pipeline(&file, &out);
     assert!(o.status.success(), "{}", stderr(&o));
     for rel in common::files(&clean) {
         let a = std::fs::read(clean.join(&rel)).expect("clean");
