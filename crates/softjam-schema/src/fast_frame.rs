@@ -106,6 +106,9 @@ fn parts(b: &[u8]) -> Option<Parts<'_>> {
         velocities_f32: &[],
     };
     let mut at = 0;
+    // Repeated fields seen so far: a second occurrence concatenates in protobuf, which the
+    // slices here cannot, so prost takes such a message.
+    let mut seen = 0u32;
     while at < b.len() {
         let key = varint(b, &mut at)?;
         let (field, wire_type) = (key >> 3, key & 7);
@@ -115,9 +118,18 @@ fn parts(b: &[u8]) -> Option<Parts<'_>> {
             (3, 0) => p.dim = u32::try_from(varint(b, &mut at)?).ok()?,
             (4, 1) => p.box_side = f64::from_bits(fixed64(b, &mut at)?),
             (5..=9, 2) => {
+                if seen & (1 << field) != 0 {
+                    return None;
+                }
+                seen |= 1 << field;
                 let len = usize::try_from(varint(b, &mut at)?).ok()?;
                 let s = b.get(at..at.checked_add(len)?)?;
                 at += len;
+                // Energies are not decoded here, but a packed double field of a length prost
+                // cannot read makes the message invalid: leave it to prost to say so.
+                if field == 9 && len % 8 != 0 {
+                    return None;
+                }
                 match field {
                     5 => p.positions = s,
                     6 => p.images = s,
@@ -281,6 +293,19 @@ mod tests {
         let bytes = convert::frame_to_wire(&bad, false, None).encode_to_vec();
         let e = frame_from_bytes::<2>(&bytes, &f.radii).expect_err("box side 0");
         assert!(e.to_string().contains("box_side"), "{e}");
+    }
+
+    /// Found by the differential fuzz target: a packed field that occurs twice concatenates
+    /// in protobuf; the fast reader kept the last occurrence only (it now leaves such a
+    /// message to prost).
+    #[test]
+    fn a_repeated_field_in_two_pieces_is_read_whole() {
+        let f = frame();
+        let mut b = convert::frame_to_wire(&f, true, None).encode_to_vec();
+        b.extend_from_slice(&[8 << 3 | 2, 0]); // field 8 (velocities_f32) again, empty
+        agrees_with_prost::<2>(&b, &f.radii).expect("the same answer");
+        let g = frame_from_bytes::<2>(&b, &f.radii).expect("valid protobuf");
+        assert_eq!(g.velocities.len(), f.velocities.len());
     }
 
     /// Found by the differential fuzz target: a step whose varint has a tenth byte above 1
