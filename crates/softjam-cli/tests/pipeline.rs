@@ -17,6 +17,18 @@ fn run_pipeline(file: &Path, out: &Path) -> std::process::Output {
         .expect("runs")
 }
 
+/// A pipeline run in the background, its output discarded.
+fn spawn_pipeline(file: &Path, out: &Path) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
+        .args(["run", "--out"])
+        .arg(out)
+        .arg(file)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn")
+}
+
 /// The stdout of a pipeline run that must succeed.
 fn pipeline(file: &Path, out: &Path) -> String {
     let o = run_pipeline(file, out);
@@ -244,13 +256,7 @@ fn a_second_pipeline_on_the_same_folder_is_refused() {
     let file = d.join("p.toml");
     std::fs::write(&file, BASE.replace("t_end = 30.0", "t_end = 3000.0")).expect("write");
     let out = d.join("out");
-    let mut first = Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
-        .args(["run", "--out"])
-        .arg(&out)
-        .arg(&file)
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .expect("spawn");
+    let mut first = spawn_pipeline(&file, &out);
     let lock = out.join(".lock");
     let t0 = std::time::Instant::now();
     while !std::fs::read_to_string(&lock).is_ok_and(|s| s.ends_with('\n')) {
@@ -309,14 +315,7 @@ fn a_pipeline_killed_anywhere_and_rerun_equals_a_clean_run() {
             .wrapping_mul(6364136223846793005)
             .wrapping_add(1442695040888963407);
         let after = (seed >> 33) % full_ms.max(1);
-        let mut child = Command::new(env!("CARGO_BIN_EXE_softjam-pipeline"))
-            .args(["run", "--out"])
-            .arg(&out)
-            .arg(&file)
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .expect("spawn");
+        let mut child = spawn_pipeline(&file, &out);
         std::thread::sleep(std::time::Duration::from_millis(after));
         if child.try_wait().expect("poll").is_none() {
             // The pipeline only, as `kill -9` or the OOM killer would: the simulator or

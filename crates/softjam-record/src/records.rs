@@ -51,12 +51,6 @@ impl Deref for Data<'_> {
     }
 }
 
-impl Data<'_> {
-    pub(crate) fn into_vec(self) -> Vec<u8> {
-        self.to_vec()
-    }
-}
-
 /// A chunk's records: the file's bytes when it was stored uncompressed.
 enum Chunk<'a> {
     File(&'a [u8]),
@@ -278,7 +272,6 @@ impl<'a> Records<'a> {
         match &self.chunk {
             Chunk::File(s) => record(op, &s[body], Data::File),
             Chunk::Owned(v) => {
-                let v = v.clone();
                 let msg = body.start + MESSAGE_HEADER_LEN..body.end;
                 record(op, &v[body], |_| Data::Chunk(v.clone(), msg))
             }

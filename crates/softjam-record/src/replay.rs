@@ -283,16 +283,13 @@ impl Replay {
     fn raw<'a>(
         &'a self,
         keep: impl Fn(&str) -> bool + 'a,
-    ) -> Result<
-        impl Iterator<Item = Result<(Arc<str>, mcap::records::MessageHeader, Data<'a>), ReplayError>>
-            + 'a,
-        ReplayError,
-    > {
+    ) -> impl Iterator<Item = Result<(Arc<str>, mcap::records::MessageHeader, Data<'a>), ReplayError>> + 'a
+    {
         let p = self.path.display().to_string();
         let mut records = Records::new(&self.map, Box::new(|at, len| self.map.release(at, len)));
         let mut topics: HashMap<u16, Option<Arc<str>>> = HashMap::new();
         let (mut done, mut count, mut last_t) = (false, 0u64, f64::NAN);
-        Ok(std::iter::from_fn(move || loop {
+        std::iter::from_fn(move || loop {
             if done {
                 return None;
             }
@@ -338,19 +335,19 @@ impl Replay {
                     }
                 }
             }
-        }))
+        })
     }
 
     /// Every message in file order; the last item is an error if the file is cut short.
     pub fn samples(
         &self,
     ) -> Result<impl Iterator<Item = Result<Sample, ReplayError>> + '_, ReplayError> {
-        Ok(self.raw(|_| true)?.map(|m| {
+        Ok(self.raw(|_| true).map(|m| {
             m.map(|(topic, h, data)| Sample {
                 topic: topic.to_string(),
                 log_time: h.log_time,
                 sequence: h.sequence,
-                data: data.into_vec(),
+                data: data.to_vec(),
             })
         }))
     }
@@ -361,7 +358,7 @@ impl Replay {
         &'a self,
         topic: &'a str,
     ) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
-        Ok(self.raw(move |t| t == topic)?.map(move |m| {
+        Ok(self.raw(move |t| t == topic).map(move |m| {
             let (_, h, data) = m?;
             T::decode(&*data).map_err(|e| self.decode_err(topic, h.log_time, e))
         }))
@@ -384,7 +381,7 @@ impl Replay {
         &self,
     ) -> Result<impl Iterator<Item = Result<Frame<D>, ReplayError>> + '_, ReplayError> {
         self.check_dim::<D>()?;
-        Ok(self.raw(|t| t == topics::FRAMES)?.map(move |m| {
+        Ok(self.raw(|t| t == topics::FRAMES).map(move |m| {
             let (_, h, data) = m?;
             self.decode_frame::<D>(&data, h.log_time)
         }))
@@ -398,44 +395,35 @@ impl Replay {
         ReplayError,
     > {
         self.check_dim::<D>()?;
-        let p = self.path.display().to_string();
-        Ok(self
-            .topic::<wire::TracerSample>(topics::TRACERS)?
-            .map(move |w| {
-                let w = w?;
-                convert::tracers_from_wire::<D>(&w).map_err(|source| ReplayError::Wire {
-                    path: p.clone(),
-                    source,
-                })
-            }))
+        Ok(self.raw(|t| t == topics::TRACERS).map(move |m| {
+            let (_, h, data) = m?;
+            self.decode_tracers::<D>(&data, h.log_time)
+        }))
     }
 
     /// The frame whose time is nearest t.
     pub fn frame_nearest<const D: usize>(&self, t: f64) -> Result<Frame<D>, ReplayError> {
         let target = crate::log_time(t);
-        let mut best: Option<Sample> = None;
-        for s in self.samples()? {
-            let s = match s {
-                Ok(s) => s,
-                Err(e @ ReplayError::Truncated { .. }) if best.is_some() => {
-                    let _ = e;
-                    break;
-                }
+        // Only /frames messages are looked at, and the best one is kept, not copied.
+        let mut best: Option<(u64, Data<'_>)> = None;
+        for m in self.raw(|t| t == topics::FRAMES) {
+            let (_, h, data) = match m {
+                Ok(m) => m,
+                Err(ReplayError::Truncated { .. }) if best.is_some() => break,
                 Err(e) => return Err(e),
             };
-            if s.topic == topics::FRAMES
-                && best
-                    .as_ref()
-                    .is_none_or(|b| s.log_time.abs_diff(target) < b.log_time.abs_diff(target))
+            if best
+                .as_ref()
+                .is_none_or(|b| h.log_time.abs_diff(target) < b.0.abs_diff(target))
             {
-                best = Some(s);
+                best = Some((h.log_time, data));
             }
         }
-        let s = best.ok_or_else(|| {
+        let (log_time, data) = best.ok_or_else(|| {
             self.missing(topics::FRAMES, " (the run's schedule recorded no frames)")
         })?;
         self.check_dim::<D>()?;
-        self.decode_frame::<D>(&s.data, s.log_time)
+        self.decode_frame::<D>(&data, log_time)
     }
 
     /// One /frames message into a `Frame` (softjam_schema::fast_frame).
@@ -447,11 +435,37 @@ impl Replay {
         use softjam_schema::fast_frame::{frame_from_bytes, FrameError};
         frame_from_bytes::<D>(data, &self.header.radii).map_err(|e| match e {
             FrameError::Decode(e) => self.decode_err(topics::FRAMES, log_time, e),
-            FrameError::Wire(source) => ReplayError::Wire {
-                path: self.path.display().to_string(),
-                source,
-            },
+            FrameError::Wire(source) => self.wire_err(source),
         })
+    }
+
+    /// One /tracers message into a `TracerSample`.
+    fn decode_tracers<const D: usize>(
+        &self,
+        data: &[u8],
+        log_time: u64,
+    ) -> Result<softjam_core::TracerSample<D>, ReplayError> {
+        let w = wire::TracerSample::decode(data)
+            .map_err(|e| self.decode_err(topics::TRACERS, log_time, e))?;
+        convert::tracers_from_wire::<D>(&w).map_err(|source| self.wire_err(source))
+    }
+
+    /// One /checkpoints message into a `Checkpoint`.
+    fn decode_checkpoint<const D: usize>(
+        &self,
+        data: &[u8],
+        log_time: u64,
+    ) -> Result<Checkpoint<D>, ReplayError> {
+        let w = wire::Checkpoint::decode(data)
+            .map_err(|e| self.decode_err(topics::CHECKPOINTS, log_time, e))?;
+        convert::checkpoint_from_wire::<D>(&w).map_err(|source| self.wire_err(source))
+    }
+
+    fn wire_err(&self, source: WireError) -> ReplayError {
+        ReplayError::Wire {
+            path: self.path.display().to_string(),
+            source,
+        }
     }
 
     /// All diagnostics rows. With `prefix_ok`, a truncated file gives its readable rows and the
@@ -514,23 +528,17 @@ impl Replay {
     /// The last checkpoint in the readable part of the file.
     pub fn last_checkpoint<const D: usize>(&self) -> Result<Option<Checkpoint<D>>, ReplayError> {
         self.check_dim::<D>()?;
-        let mut last: Option<Sample> = None;
-        for s in self.samples()? {
-            match s {
-                Ok(s) if s.topic == topics::CHECKPOINTS => last = Some(s),
-                Ok(_) | Err(ReplayError::Truncated { .. }) => {}
+        // Only /checkpoints messages are looked at, and the last one is kept, not copied.
+        let mut last = None;
+        for m in self.raw(|t| t == topics::CHECKPOINTS) {
+            match m {
+                Ok((_, h, data)) => last = Some((h.log_time, data)),
+                Err(ReplayError::Truncated { .. }) => {}
                 Err(e) => return Err(e),
             }
         }
-        last.map(|s| {
-            let w = wire::Checkpoint::decode(s.data.as_slice())
-                .map_err(|e| self.decode_err(topics::CHECKPOINTS, s.log_time, e))?;
-            convert::checkpoint_from_wire::<D>(&w).map_err(|source| ReplayError::Wire {
-                path: self.path.display().to_string(),
-                source,
-            })
-        })
-        .transpose()
+        last.map(|(log_time, data)| self.decode_checkpoint::<D>(&data, log_time))
+            .transpose()
     }
 
     pub fn missing(&self, topic: &str, hint: &str) -> ReplayError {
@@ -552,25 +560,13 @@ impl Replay {
 
     fn verify_d<const D: usize>(&self) -> Result<BTreeMap<String, u64>, ReplayError> {
         let mut counts = BTreeMap::new();
-        let wire_err = |source| ReplayError::Wire {
-            path: self.path.display().to_string(),
-            source,
-        };
-        for m in self.raw(|_| true)? {
+        for m in self.raw(|_| true) {
             let (topic, h, data) = m?;
             let t = h.log_time;
             match &*topic {
                 topics::FRAMES => drop(self.decode_frame::<D>(&data, t)?),
-                topics::TRACERS => {
-                    let w = wire::TracerSample::decode(&*data)
-                        .map_err(|e| self.decode_err(&topic, t, e))?;
-                    convert::tracers_from_wire::<D>(&w).map_err(wire_err)?;
-                }
-                topics::CHECKPOINTS => {
-                    let w = wire::Checkpoint::decode(&*data)
-                        .map_err(|e| self.decode_err(&topic, t, e))?;
-                    convert::checkpoint_from_wire::<D>(&w).map_err(wire_err)?;
-                }
+                topics::TRACERS => drop(self.decode_tracers::<D>(&data, t)?),
+                topics::CHECKPOINTS => drop(self.decode_checkpoint::<D>(&data, t)?),
                 topics::DIAGNOSTICS => {
                     let w = wire::Diagnostics::decode(&*data)
                         .map_err(|e| self.decode_err(&topic, t, e))?;

@@ -113,12 +113,17 @@ fn coincident<const D: usize>(positions: &[Vector<D>], l: f64) -> Option<(usize,
             (if w == 0.0 || w == l { 0.0 } else { w }).to_bits()
         })
     };
-    let mut order: Vec<usize> = (0..positions.len()).collect();
-    order.sort_by_key(|&i| (key(&positions[i]), i));
-    order
+    // Each key once: sorting by a computed key would form it O(n log n) times.
+    let mut keyed: Vec<([u64; D], usize)> = positions
+        .iter()
+        .enumerate()
+        .map(|(i, x)| (key(x), i))
+        .collect();
+    keyed.sort_unstable();
+    keyed
         .windows(2)
-        .filter(|w| key(&positions[w[0]]) == key(&positions[w[1]]))
-        .map(|w| (w[0].min(w[1]), w[0].max(w[1])))
+        .filter(|w| w[0].0 == w[1].0)
+        .map(|w| (w[0].1, w[1].1))
         .min()
 }
 
@@ -219,7 +224,8 @@ fn read_csv<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>), C
         path: path.display().to_string(),
         reason: e.to_string(),
     })?;
-    csv_table::<D>(std::io::BufReader::new(file), &path.display().to_string())
+    // The csv reader buffers its input itself.
+    csv_table::<D>(file, &path.display().to_string())
 }
 
 /// An initial table in CSV from any reader (`name` stands for the file in messages).
