@@ -29,6 +29,12 @@ pub struct Diagnostics {
     pub error: f64,
     /// The bound on ρ(H) the stabilized integrator used from this row (NaN for Euler).
     pub rho: f64,
+    /// With DPD drag: (1/N) Σ_i F_i·v_i, the rate at which the drag dissipates energy, so that
+    /// dV/dt = −power (it is v_rms² for solvent drag, where it is left NaN), and the
+    /// conjugate-gradient iterations and final relative residual of this row's solve.
+    pub power: f64,
+    pub cg_iterations: u32,
+    pub cg_residual: f64,
 }
 
 /// What an integrator carries from one step to the next beyond the particles: the proposed

@@ -60,6 +60,9 @@ fn diag(k: u64) -> Diagnostics {
         rejected: k % 2,
         error: 1e-3 / (1.0 + k as f64),
         rho: 7.5,
+        power: 0.02,
+        cg_iterations: 7 + k as u32,
+        cg_residual: 3e-7,
     }
 }
 

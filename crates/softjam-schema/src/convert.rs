@@ -45,6 +45,9 @@ pub fn diagnostics_to_wire(d: &softjam_core::Diagnostics) -> wire::Diagnostics {
         rejected: d.rejected,
         error: (!d.error.is_nan()).then_some(d.error),
         rho: (!d.rho.is_nan()).then_some(d.rho),
+        power: (!d.power.is_nan()).then_some(d.power),
+        cg_iterations: (!d.cg_residual.is_nan()).then_some(d.cg_iterations),
+        cg_residual: (!d.cg_residual.is_nan()).then_some(d.cg_residual),
     }
 }
 
@@ -63,6 +66,9 @@ pub fn diagnostics_from_wire(w: &wire::Diagnostics) -> softjam_core::Diagnostics
         rejected: w.rejected,
         error: w.error.unwrap_or(f64::NAN),
         rho: w.rho.unwrap_or(f64::NAN),
+        power: w.power.unwrap_or(f64::NAN),
+        cg_iterations: w.cg_iterations.unwrap_or(0),
+        cg_residual: w.cg_residual.unwrap_or(f64::NAN),
     }
 }
 

@@ -151,6 +151,59 @@ pub enum IntegratorKind {
     Rkc,
 }
 
+/// How velocities follow from forces.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DragKind {
+    /// The letter's solvent drag, v_i = F_i/ζ (ζ = 1).
+    #[default]
+    Solvent,
+    /// The Galilean-invariant drag of dissipative particle dynamics (`[dpd]`, [`crate::dpd`]).
+    Dpd,
+}
+
+impl DragKind {
+    fn is_solvent(&self) -> bool {
+        *self == DragKind::Solvent
+    }
+}
+
+/// `[dpd]`: the pair drag Σ_j ζ w(r_ij) r̂r̂ᵀ(v_i − v_j) + ζ₀ v_i = F_i and its solver.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DpdConfig {
+    /// ζ of a pair, in units of the solvent drag (so that a particle with a few contacts has
+    /// a drag of the order of the letter's).
+    pub zeta: f64,
+    /// Background drag ζ₀ ≥ 0. 0 (default) is the invariant form the letter checked; ζ₀ > 0
+    /// breaks the invariance by that amount and makes the system definite, so the solver can
+    /// start from the last velocities and use a block preconditioner.
+    pub zeta0: f64,
+    /// `contact` (default, w = 1 in contact) or `groot-warren` (w = (1 − r/D)², needs ζ₀ > 0).
+    pub weight: crate::dpd::Weight,
+    /// Relative residual |F − A v| / |F| at which CG stops.
+    pub tolerance: f64,
+    pub max_iterations: u32,
+}
+
+impl Default for DpdConfig {
+    fn default() -> Self {
+        Self {
+            zeta: 1.0,
+            zeta0: 0.0,
+            weight: crate::dpd::Weight::Contact,
+            tolerance: 1e-6,
+            max_iterations: 10_000,
+        }
+    }
+}
+
+impl DpdConfig {
+    fn is_default(&self) -> bool {
+        *self == DpdConfig::default()
+    }
+}
+
 /// How the RKC error estimate of a step is reduced over particles.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -315,6 +368,12 @@ pub struct RunConfig {
     /// Temperature of the solvent (k_B = 1): Euler–Maruyama noise √(2TΔt)·ξ on every step; needs
     /// a fixed `dt` and the Euler integrator.
     pub temperature: f64,
+    /// `solvent` (default) or `dpd`. Left out of the written TOML when default, so the run
+    /// keys of solvent runs are those they had before the option existed.
+    #[serde(skip_serializing_if = "DragKind::is_solvent")]
+    pub drag: DragKind,
+    #[serde(skip_serializing_if = "DpdConfig::is_default")]
+    pub dpd: DpdConfig,
     /// `euler` (default) or `rkc`.
     pub integrator: IntegratorKind,
     pub rkc: RkcConfig,
@@ -344,6 +403,8 @@ impl Default for RunConfig {
             a: 0.02,
             dt: None,
             temperature: 0.0,
+            drag: DragKind::Solvent,
+            dpd: DpdConfig::default(),
             integrator: IntegratorKind::Euler,
             rkc: RkcConfig::default(),
             dt_max: Cap::Value(DEFAULT_DT_MAX),
@@ -390,9 +451,65 @@ pub struct Plan {
     pub rkc: Option<Rkc>,
     /// The configuration as TOML, for the recording's header.
     pub config_toml: String,
+    /// The DPD drag's parameters, when `drag = "dpd"`.
+    pub drag: Option<crate::dpd::Params>,
 }
 
 impl RunConfig {
+    fn drag_params(&self) -> Result<Option<crate::dpd::Params>, ConfigError> {
+        if self.drag == DragKind::Solvent {
+            if !self.dpd.is_default() {
+                return Err(invalid(
+                    "dpd",
+                    "(set)",
+                    "`[dpd]` applies to drag = \"dpd\" only: set drag = \"dpd\" or remove the table",
+                ));
+            }
+            return Ok(None);
+        }
+        let d = &self.dpd;
+        if !(d.zeta > 0.0 && d.zeta.is_finite()) {
+            return Err(invalid("dpd.zeta", d.zeta, "must be positive and finite"));
+        }
+        if !(d.zeta0 >= 0.0 && d.zeta0.is_finite()) {
+            return Err(invalid("dpd.zeta0", d.zeta0, "must be ≥ 0 and finite"));
+        }
+        if d.weight == crate::dpd::Weight::GrootWarren && d.zeta0 == 0.0 {
+            return Err(invalid(
+                "dpd.zeta0",
+                d.zeta0,
+                "weight = \"groot-warren\" needs zeta0 > 0: its drag vanishes faster than the force as a contact opens, so without a background drag the velocity diverges",
+            ));
+        }
+        if !(d.tolerance > 0.0 && d.tolerance < 1.0) {
+            return Err(invalid("dpd.tolerance", d.tolerance, "must be in (0, 1)"));
+        }
+        if d.max_iterations == 0 {
+            return Err(invalid("dpd.max_iterations", 0, "must be at least 1"));
+        }
+        if self.temperature > 0.0 {
+            return Err(invalid(
+                "temperature",
+                self.temperature,
+                "thermal noise is implemented for the solvent drag only (with drag = \"dpd\" it would have to be correlated between particles)",
+            ));
+        }
+        if self.integrator == IntegratorKind::Rkc {
+            return Err(invalid(
+                "drag",
+                "dpd",
+                "drag = \"dpd\" runs with integrator = \"euler\" only so far (the stabilized integrator's stage count is set by the solvent-drag stiffness)",
+            ));
+        }
+        Ok(Some(crate::dpd::Params {
+            zeta: d.zeta,
+            zeta0: d.zeta0,
+            weight: d.weight,
+            tolerance: d.tolerance,
+            max_iterations: d.max_iterations,
+        }))
+    }
+
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
         toml::from_str(text).map_err(|e| ConfigError::Toml(e.to_string()))
     }
@@ -677,11 +794,13 @@ impl RunConfig {
         }
         let n = self.n as usize;
         let config_toml = self.to_toml()?;
+        let drag = self.drag_params()?;
         Ok(Plan {
             dim,
             n,
             time_step,
             rkc,
+            drag,
             config_toml,
             config: self,
         })

@@ -3,6 +3,7 @@
 //! except to read an initial configuration; frames and diagnostics leave through the [`Observer`] trait.
 
 pub mod config;
+pub mod dpd;
 pub mod init;
 pub mod rkc;
 mod rkc_run;
@@ -10,7 +11,7 @@ pub mod run;
 pub mod schedule;
 pub mod system;
 
-pub use config::{ConfigError, ErrorNorm, InitKind, IntegratorKind, Plan, RunConfig, TimeStep};
+pub use config::{ConfigError, DragKind, ErrorNorm, InitKind, IntegratorKind, Plan, RunConfig, TimeStep};
 pub use run::{run, Diagnostics, Observer, ObserverError, RunSummary, SimError, StopReason};
 pub use schedule::Schedule;
 

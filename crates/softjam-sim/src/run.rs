@@ -57,6 +57,13 @@ pub enum SimError {
     Observer(ObserverError),
     #[error(transparent)]
     Neighbour(#[from] softjam_core::NeighbourError),
+    #[error("the DPD drag's solve did not converge at step {step} (t = {t}): relative residual {residual:e} after {iterations} iterations, above dpd.tolerance; raise dpd.max_iterations or dpd.tolerance, or add a background drag dpd.zeta0 > 0")]
+    Drag {
+        step: u64,
+        t: f64,
+        iterations: u32,
+        residual: f64,
+    },
 }
 
 /// Where a run starts: t = 0, or a checkpoint's (step, t) when resuming.
@@ -93,6 +100,7 @@ pub fn run<const D: usize>(
     start: Start,
 ) -> Result<RunSummary, SimError> {
     let out = Outputs::new(plan, sys.len(), observers, start.step);
+    sys.set_drag(plan.drag);
     match plan.rkc {
         Some(k) => crate::rkc_run::run(plan, &k, sys, frames, out, stop, start),
         None => run_euler(plan, sys, frames, out, stop, start),
@@ -252,6 +260,7 @@ fn run_euler<const D: usize>(
                     rebuilds,
                 );
                 euler_arrival(&mut d, &arrived, &s);
+                drag_columns(&mut d, sys, n)?;
                 out.diagnostics(&d, at_rest)?;
                 if at_rest {
                     // Nothing moved (every force is zero), so the state is that of this step.
@@ -299,6 +308,7 @@ fn run_euler<const D: usize>(
         let step_dt = if reason.is_some() { 0.0 } else { dt };
         let mut d = diagnostics(step, t, step_dt, &s, n, prev, sys.rebuilds());
         euler_arrival(&mut d, &arrived, &s);
+        drag_columns(&mut d, sys, n)?;
         out.diagnostics(&d, reason.is_some())?;
         out.configuration(sys, step, t, frame_due)?;
         if let Some(reason) = reason {
@@ -319,6 +329,28 @@ fn run_euler<const D: usize>(
             (None, None) => t + dt,
         };
     }
+}
+
+/// The DPD solve's columns of a row (left NaN for solvent drag), and its failure as an error.
+fn drag_columns<const D: usize>(
+    d: &mut Diagnostics,
+    sys: &System<D>,
+    n: f64,
+) -> Result<(), SimError> {
+    if let Some((solve, power)) = sys.drag_solve() {
+        if !solve.converged {
+            return Err(SimError::Drag {
+                step: d.step,
+                t: d.t,
+                iterations: solve.iterations,
+                residual: solve.residual,
+            });
+        }
+        d.power = power / n;
+        d.cg_iterations = solve.iterations;
+        d.cg_residual = solve.residual;
+    }
+    Ok(())
 }
 
 /// What an Euler step of Δt leaves for the next row.
@@ -383,5 +415,8 @@ pub(crate) fn diagnostics(
         rejected: 0,
         error: f64::NAN,
         rho: f64::NAN,
+        power: f64::NAN,
+        cg_iterations: 0,
+        cg_residual: f64::NAN,
     }
 }

@@ -31,6 +31,23 @@ pub struct System<const D: usize> {
     pub(crate) stages: crate::rkc::StageArrays<D>,
     /// Force evaluations so far (in this process).
     pub(crate) evaluations: u64,
+    /// The DPD drag, when the run uses it ([`Self::set_drag`]); `forces` then holds the
+    /// velocities it gives, which is what the integrators move the particles by.
+    pub(crate) dpd: Option<Box<Drag<D>>>,
+}
+
+/// The DPD drag's parameters, solver and what its last solve gave.
+#[derive(Clone, Debug)]
+pub(crate) struct Drag<const D: usize> {
+    params: crate::dpd::Params,
+    solver: crate::dpd::Solver<D>,
+    /// The solution during a solve, the forces F after it.
+    other: Vec<Vector<D>>,
+    /// The velocities before this evaluation: the solver's start and Euler's error estimate.
+    prev: Vec<Vector<D>>,
+    last: crate::dpd::Solve,
+    /// Σ_i F_i·v_i of the last evaluation.
+    power: f64,
 }
 
 impl<const D: usize> System<D> {
@@ -56,6 +73,7 @@ impl<const D: usize> System<D> {
             scratch: PairScratch::default(),
             stages: Default::default(),
             evaluations: 0,
+            dpd: None,
         };
         s.rebuild()?;
         s.compute_forces();
@@ -113,6 +131,95 @@ impl<const D: usize> System<D> {
             + self.scratch.bytes()
             + self.list.bytes()
             + self.stages.bytes()
+            + self.dpd.as_ref().map_or(0, |d| {
+                d.solver.bytes() + 8 * D * (d.other.capacity() + d.prev.capacity())
+            })
+    }
+
+    /// Switches the velocities to the DPD drag with these parameters (None: solvent drag).
+    /// The next force evaluation solves for them, starting from what `forces` holds now (a
+    /// checkpoint's velocities on resume, so a resumed run repeats the uninterrupted one).
+    pub fn set_drag(&mut self, params: Option<crate::dpd::Params>) {
+        self.dpd = params.map(|params| {
+            Box::new(Drag {
+                params,
+                solver: Default::default(),
+                other: Vec::new(),
+                prev: Vec::new(),
+                last: Default::default(),
+                power: 0.0,
+            })
+        });
+    }
+
+    /// The last drag solve and Σ_i F_i·v_i, when the run uses the DPD drag.
+    pub fn drag_solve(&self) -> Option<(crate::dpd::Solve, f64)> {
+        self.dpd.as_ref().map(|d| (d.last, d.power))
+    }
+
+    /// The forces of the last evaluation: `forces` itself for solvent drag, kept aside for DPD.
+    pub fn true_forces(&self) -> &[Vector<D>] {
+        match &self.dpd {
+            Some(d) if d.other.len() == self.forces.len() => &d.other,
+            _ => &self.forces,
+        }
+    }
+
+    /// Velocities of the current configuration (the solvent drag's are the forces).
+    pub fn velocities(&self) -> &[Vector<D>] {
+        &self.forces
+    }
+
+    /// With DPD drag: solves for the velocities of the forces now in `forces`, puts them there
+    /// (the forces go aside), and makes the sums those of the velocities: v_rms, v_max and
+    /// the change since the last evaluation, as the integrators expect.
+    fn solve_drag(&mut self) {
+        let Some(d) = self.dpd.as_mut() else {
+            return;
+        };
+        d.other.clone_from(&d.prev);
+        d.last = d.solver.solve(
+            &d.params,
+            &self.pos,
+            &self.radii,
+            &self.list,
+            &self.bx,
+            &self.forces,
+            &mut d.other,
+        );
+        std::mem::swap(&mut self.forces, &mut d.other);
+        let parts: Vec<[f64; 4]> = self
+            .forces
+            .par_chunks(CHUNK)
+            .zip(d.other.par_chunks(CHUNK))
+            .zip(d.prev.par_chunks(CHUNK))
+            .map(|((vs, fs), ps)| {
+                let mut s = [0.0f64; 4];
+                for ((v, f), p) in vs.iter().zip(fs).zip(ps) {
+                    let (mut v2, mut c2) = (0.0, 0.0);
+                    for a in 0..D {
+                        v2 += v[a] * v[a];
+                        c2 += (v[a] - p[a]) * (v[a] - p[a]);
+                        s[3] += f[a] * v[a];
+                    }
+                    s[0] += v2;
+                    s[1] = if v2 > s[1] || v2.is_nan() { v2 } else { s[1] };
+                    s[2] = if c2 > s[2] || c2.is_nan() { c2 } else { s[2] };
+                }
+                s
+            })
+            .collect();
+        let mut t = [0.0f64; 4];
+        for p in &parts {
+            t[0] += p[0];
+            t[1] = if p[1] > t[1] || p[1].is_nan() { p[1] } else { t[1] };
+            t[2] = if p[2] > t[2] || p[2].is_nan() { p[2] } else { t[2] };
+            t[3] += p[3];
+        }
+        self.sums.force2 = t[0];
+        self.sums.force2_max = t[1];
+        self.sums.change2_max = t[2];
+        d.power = t[3];
     }
 
     /// Re-sorts the particles in cell order and rebuilds the Verlet list.
@@ -128,6 +235,11 @@ impl<const D: usize> System<D> {
         permute(&mut self.ids, &order);
         permute(&mut self.forces, &order);
         self.stages.permute(&order);
+        if let Some(d) = self.dpd.as_mut() {
+            if d.other.len() == order.len() {
+                permute(&mut d.other, &order);
+            }
+        }
         self.list.build(&self.pos, &self.radii, &self.bx)?;
         Ok(())
     }
@@ -140,6 +252,9 @@ impl<const D: usize> System<D> {
     /// Forces on the current configuration; the system sums are kept.
     pub fn compute_forces(&mut self) -> ForceSums {
         self.evaluations += 1;
+        if let Some(d) = self.dpd.as_mut() {
+            d.prev.clone_from(&self.forces);
+        }
         self.sums = force_pass(
             &Harmonic,
             &self.pos,
@@ -149,6 +264,7 @@ impl<const D: usize> System<D> {
             &mut self.forces,
             &mut self.scratch,
         );
+        self.solve_drag();
         self.sums
     }
 
@@ -157,6 +273,12 @@ impl<const D: usize> System<D> {
     /// `advance(dt, None)` do, bit for bit, with one pass over the particles less. For a Δt
     /// that does not depend on these forces (a fixed step).
     pub fn forces_and_advance(&mut self, dt: f64) -> Result<ForceSums, NeighbourError> {
+        if self.dpd.is_some() {
+            // The velocities need the solve between the force pass and the move.
+            let sums = self.compute_forces();
+            self.advance(dt, None)?;
+            return Ok(sums);
+        }
         self.evaluations += 1;
         let (sums, moved) = force_pass_and_move(
             &Harmonic,
@@ -218,7 +340,7 @@ impl<const D: usize> System<D> {
         Ok(())
     }
 
-    /// The configuration in identity order, with velocities v_i = F_i.
+    /// The configuration in identity order, with the velocities (v_i = F_i for solvent drag).
     pub fn frame(&self, step: u64, t: f64) -> Frame<D> {
         let n = self.len();
         let mut f = Frame {
@@ -328,6 +450,7 @@ impl<const D: usize> System<D> {
             scratch: PairScratch::default(),
             stages: Default::default(),
             evaluations: 0,
+            dpd: None,
         };
         if c.probe.len() == n {
             s.stages.probe = c.probe.clone();
