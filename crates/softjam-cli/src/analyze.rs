@@ -272,29 +272,41 @@ pub fn decay(a: &DecayArgs) -> Result<()> {
         })
         .collect();
     let v_rms: Vec<f64> = rows.iter().map(|d| d.v_rms).collect();
-    ctx.save(
-        "decay",
-        frame(vec![
-            col("step", rows.iter().map(|d| d.step).collect::<Vec<u64>>()),
-            col("t", t.clone()),
-            col("V", rows.iter().map(|d| d.energy).collect::<Vec<f64>>()),
-            col("v_rms", v_rms.clone()),
-            col("v_max", rows.iter().map(|d| d.v_max).collect::<Vec<f64>>()),
-            col("minus_dV_dt", minus.clone()),
-            col("t_mid", t_mid.clone()),
-            col("dt", rows.iter().map(|d| d.dt).collect::<Vec<f64>>()),
+    let mut columns = vec![
+        col("step", rows.iter().map(|d| d.step).collect::<Vec<u64>>()),
+        col("t", t.clone()),
+        col("V", rows.iter().map(|d| d.energy).collect::<Vec<f64>>()),
+        col("v_rms", v_rms.clone()),
+        col("v_max", rows.iter().map(|d| d.v_max).collect::<Vec<f64>>()),
+        col("minus_dV_dt", minus.clone()),
+        col("t_mid", t_mid.clone()),
+        col("dt", rows.iter().map(|d| d.dt).collect::<Vec<f64>>()),
+        col(
+            "stages",
+            rows.iter().map(|d| d.stages).collect::<Vec<u32>>(),
+        ),
+        col(
+            "rejected",
+            rows.iter().map(|d| d.rejected).collect::<Vec<u64>>(),
+        ),
+        col("error", rows.iter().map(|d| d.error).collect::<Vec<f64>>()),
+        col("rho", rows.iter().map(|d| d.rho).collect::<Vec<f64>>()),
+    ];
+    // A DPD-drag run's dissipation and solver columns; solvent-drag tables are unchanged.
+    if rows.iter().any(|d| !d.cg_residual.is_nan()) {
+        columns.extend([
+            col("power", rows.iter().map(|d| d.power).collect::<Vec<f64>>()),
             col(
-                "stages",
-                rows.iter().map(|d| d.stages).collect::<Vec<u32>>(),
+                "cg_iterations",
+                rows.iter().map(|d| d.cg_iterations).collect::<Vec<u32>>(),
             ),
             col(
-                "rejected",
-                rows.iter().map(|d| d.rejected).collect::<Vec<u64>>(),
+                "cg_residual",
+                rows.iter().map(|d| d.cg_residual).collect::<Vec<f64>>(),
             ),
-            col("error", rows.iter().map(|d| d.error).collect::<Vec<f64>>()),
-            col("rho", rows.iter().map(|d| d.rho).collect::<Vec<f64>>()),
-        ])?,
-    )?;
+        ]);
+    }
+    ctx.save("decay", frame(columns)?)?;
     let t_max = a.fit_max.unwrap_or(t[t.len() - 1]);
     if !(a.fit_min > 0.0 && t_max > a.fit_min) {
         bail!(

@@ -20,7 +20,8 @@ pub struct BenchArgs {
     pub quick: bool,
     /// Protocols to run: `peer`, `late`, `record` (recording overhead at N = 2^18, d = 2),
     /// `aging` (Euler against RKC from a uniform start to `--t-end`; not in the default set,
-    /// it takes about 20 minutes).
+    /// it takes about 20 minutes), `drag` (the DPD drag against the solvent drag from the
+    /// `late` start, d = 2, N = 2^16 and 2^18: `--steps` capped at 20; not in the default set).
     #[arg(long, value_delimiter = ',', default_value = "peer,late,record")]
     pub protocol: Vec<String>,
     /// Thread counts to measure.
@@ -258,6 +259,125 @@ fn record_overhead(n: usize, threads: usize, reps: usize) -> Result<RecordRow> {
     })
 }
 
+/// A `drag` row: the solvent or DPD (with this ζ₀) step at fixed Δt from the relaxed start.
+#[derive(Serialize, Debug, Clone)]
+pub struct DragRow {
+    pub protocol: String,
+    pub n: usize,
+    pub threads: usize,
+    pub drag: String,
+    pub steps: usize,
+    pub particle_steps_per_s: f64,
+    /// Seconds per step over the solvent drag's at the same N and threads.
+    pub cost_vs_solvent: f64,
+    pub cg_iterations_per_step: f64,
+    pub state_bytes_per_particle: f64,
+}
+
+fn drag_row(
+    n: usize,
+    threads: usize,
+    zeta0: Option<f64>,
+    steps: usize,
+    solvent_s: Option<f64>,
+) -> Result<DragRow> {
+    let phi = 0.9;
+    let radii = species_radii(n);
+    let l = box_length(2, &radii, phi);
+    let pos = uniform_positions::<2>(n, l, 0);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    pool.install(|| {
+        let mut sys = System::new(PeriodicBox::<2>::new(l), &pos, &radii, SKIN)?;
+        for _ in 0..(10.0 / DT) as usize {
+            sys.forces_and_advance(DT)?;
+        }
+        sys.set_drag(zeta0.map(|zeta0| softjam_sim::dpd::Params {
+            zeta0,
+            ..default_dpd()
+        }));
+        // One step first, so that the timed ones start warm (the solver's rows are built).
+        sys.forces_and_advance(DT)?;
+        let mut iterations = 0u64;
+        let t0 = Instant::now();
+        for _ in 0..steps {
+            sys.forces_and_advance(DT)?;
+            if let Some((s, _)) = sys.drag_solve() {
+                anyhow::ensure!(s.converged, "the DPD solve did not converge: {s:?}");
+                iterations += u64::from(s.iterations);
+            }
+        }
+        let s_per_step = t0.elapsed().as_secs_f64() / steps as f64;
+        Ok(DragRow {
+            protocol: "drag".into(),
+            n,
+            threads,
+            drag: zeta0.map_or("solvent".into(), |z| format!("dpd zeta0={z}")),
+            steps,
+            particle_steps_per_s: n as f64 / s_per_step,
+            cost_vs_solvent: solvent_s.map_or(1.0, |s| s_per_step / s),
+            cg_iterations_per_step: iterations as f64 / steps as f64,
+            state_bytes_per_particle: sys.bytes() as f64 / n as f64,
+        })
+    })
+}
+
+/// The `[dpd]` defaults of a run file, as solver parameters.
+fn default_dpd() -> softjam_sim::dpd::Params {
+    let d = softjam_sim::config::DpdConfig::default();
+    softjam_sim::dpd::Params {
+        zeta: d.zeta,
+        zeta0: d.zeta0,
+        weight: d.weight,
+        tolerance: d.tolerance,
+        max_iterations: d.max_iterations,
+    }
+}
+
+fn drag_table(args: &BenchArgs) -> Result<()> {
+    let sizes: Vec<usize> = if args.quick {
+        vec![1 << 12]
+    } else {
+        vec![1 << 16, 1 << 18]
+    };
+    let steps = args.steps.min(20);
+    if !args.json {
+        println!(
+            "{:<6} {:>8} {:>7} {:<18} {:>14} {:>10} {:>12} {:>10}",
+            "drag", "N", "threads", "kind", "part-steps/s", "cost", "CG it/step", "state B/N"
+        );
+    }
+    for n in sizes.into_iter().filter(|&n| args.n.is_none_or(|m| m == n)) {
+        for &th in &args.threads {
+            let solvent = drag_row(n, th, None, args.steps, None)?;
+            let base = n as f64 / solvent.particle_steps_per_s;
+            let mut rows = vec![solvent];
+            for zeta0 in [0.1, 0.01, 0.0] {
+                rows.push(drag_row(n, th, Some(zeta0), steps, Some(base))?);
+            }
+            for r in rows {
+                if args.json {
+                    println!("{}", serde_json::to_string(&r)?);
+                } else {
+                    println!(
+                        "{:<6} {:>8} {:>7} {:<18} {:>14.3e} {:>9.1}x {:>12.1} {:>10.1}",
+                        r.protocol,
+                        r.n,
+                        r.threads,
+                        r.drag,
+                        r.particle_steps_per_s,
+                        r.cost_vs_solvent,
+                        r.cg_iterations_per_step,
+                        r.state_bytes_per_particle
+                    );
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
 pub fn main(args: &BenchArgs) -> Result<()> {
     let mut rows = Vec::new();
     let per_step = args.protocol.iter().any(|p| p == "peer" || p == "late");
@@ -278,11 +398,18 @@ pub fn main(args: &BenchArgs) -> Result<()> {
     }
     for protocol in &args.protocol {
         anyhow::ensure!(
-            matches!(protocol.as_str(), "peer" | "late" | "record" | "aging"),
-            "unknown protocol `{protocol}`: allowed are `peer`, `late`, `record`, `aging`"
+            matches!(
+                protocol.as_str(),
+                "peer" | "late" | "record" | "aging" | "drag"
+            ),
+            "unknown protocol `{protocol}`: allowed are `peer`, `late`, `record`, `aging`, `drag`"
         );
         if protocol == "aging" {
             crate::bench_aging::main(args)?;
+            continue;
+        }
+        if protocol == "drag" {
+            drag_table(args)?;
             continue;
         }
         if protocol == "record" {

@@ -67,6 +67,12 @@ pub struct Overrides {
     /// Solvent temperature (k_B = 1; needs a fixed `--dt`).
     #[arg(long)]
     pub temperature: Option<f64>,
+    /// `solvent` (the letter's v = F/ζ) or `dpd` (the Galilean-invariant pair drag, `[dpd]`).
+    #[arg(long)]
+    pub drag: Option<String>,
+    /// The DPD drag's background drag ζ₀ (`dpd.zeta0`).
+    #[arg(long)]
+    pub zeta0: Option<f64>,
     /// RKC tolerance on each step's local displacement error, in units of R_s.
     #[arg(long)]
     pub tol: Option<f64>,
@@ -112,6 +118,16 @@ impl Overrides {
                 "rkc" => IntegratorKind::Rkc,
                 other => anyhow::bail!("invalid `--integrator` = {other}: `euler` or `rkc`"),
             };
+        }
+        if let Some(d) = &self.drag {
+            c.drag = match d.as_str() {
+                "solvent" => softjam_sim::DragKind::Solvent,
+                "dpd" => softjam_sim::DragKind::Dpd,
+                other => anyhow::bail!("invalid `--drag` = {other}: `solvent` or `dpd`"),
+            };
+        }
+        if let Some(z) = self.zeta0 {
+            c.dpd.zeta0 = z;
         }
         if let Some(t) = self.tol {
             c.rkc.tol = Some(t);

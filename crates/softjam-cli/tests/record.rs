@@ -41,6 +41,20 @@ fn rkc_config(dir: &Path) -> PathBuf {
     p
 }
 
+/// A DPD-drag run for the kill tests: its velocities come from a solve warm-started from the
+/// last ones, so a resumed run must restore those to repeat the uninterrupted one.
+fn dpd_config(dir: &Path) -> PathBuf {
+    let p = dir.with_extension("toml");
+    std::fs::write(
+        &p,
+        "version = 1\nn = 4096\nt_end = 300.0\nseed = 4\ndrag = \"dpd\"\n\
+         [dpd]\nzeta0 = 0.05\n[frames]\nper_decade = 5\n\
+         [record]\ncheckpoint_every_steps = 50\nflush_seconds = 0.05\nchunk_size = 65536\n",
+    )
+    .expect("config");
+    p
+}
+
 /// (topic, log_time, sequence, data) of every message but the header.
 fn messages(p: &Path) -> Vec<(String, u64, u32, Vec<u8>)> {
     Replay::open(p)
@@ -220,6 +234,15 @@ fn killed_before_any_checkpoint_resumes_from_the_header() {
 fn rkc_sigkill_resumes_bit_for_bit() {
     let name = "rkc-kill";
     let Some((a, b)) = stopped_with(name, "-KILL", rkc_config(&tmp(name))) else {
+        return;
+    };
+    killed_resumes_like(&a, &b, name);
+}
+
+#[test]
+fn dpd_sigkill_resumes_bit_for_bit() {
+    let name = "dpd-kill";
+    let Some((a, b)) = stopped_with(name, "-KILL", dpd_config(&tmp(name))) else {
         return;
     };
     killed_resumes_like(&a, &b, name);

@@ -67,6 +67,11 @@ pub struct Variant {
     pub temperature: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub dt: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub drag: Option<softjam_sim::DragKind>,
+    /// The DPD drag's background drag `dpd.zeta0`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub zeta0: Option<f64>,
 }
 
 impl Variant {
@@ -88,6 +93,12 @@ impl Variant {
         }
         if let Some(dt) = self.dt {
             c.dt = Some(dt);
+        }
+        if let Some(d) = self.drag {
+            c.drag = d;
+        }
+        if let Some(z) = self.zeta0 {
+            c.dpd.zeta0 = z;
         }
     }
 }
@@ -576,6 +587,19 @@ mod tests {
             .plan()
             .expect_err("duplicate label");
         assert!(e.to_string().contains("sweep.variant.label"), "{e}");
+        let drag = text.replace(
+            "label = \"rkc\"\nintegrator = \"rkc\"\ntol = 1e-4\n",
+            "label = \"dpd\"\ndrag = \"dpd\"\nzeta0 = 0.1\n",
+        );
+        let p = Pipeline::from_toml(&drag)
+            .expect("parses")
+            .plan()
+            .expect("valid");
+        let (solvent, dpd) = (&p.runs[0], &p.runs[4]);
+        assert_eq!(dpd.config.drag, softjam_sim::DragKind::Dpd);
+        assert_eq!(dpd.config.dpd.zeta0, 0.1);
+        assert_eq!(solvent.config.drag, softjam_sim::DragKind::Solvent);
+        assert_ne!(solvent.key, dpd.key);
     }
 
     #[test]

@@ -11,7 +11,9 @@ pub mod run;
 pub mod schedule;
 pub mod system;
 
-pub use config::{ConfigError, DragKind, ErrorNorm, InitKind, IntegratorKind, Plan, RunConfig, TimeStep};
+pub use config::{
+    ConfigError, DragKind, ErrorNorm, InitKind, IntegratorKind, Plan, RunConfig, TimeStep,
+};
 pub use run::{run, Diagnostics, Observer, ObserverError, RunSummary, SimError, StopReason};
 pub use schedule::Schedule;
 

@@ -212,8 +212,16 @@ impl<const D: usize> System<D> {
         let mut t = [0.0f64; 4];
         for p in &parts {
             t[0] += p[0];
-            t[1] = if p[1] > t[1] || p[1].is_nan() { p[1] } else { t[1] };
-            t[2] = if p[2] > t[2] || p[2].is_nan() { p[2] } else { t[2] };
+            t[1] = if p[1] > t[1] || p[1].is_nan() {
+                p[1]
+            } else {
+                t[1]
+            };
+            t[2] = if p[2] > t[2] || p[2].is_nan() {
+                p[2]
+            } else {
+                t[2]
+            };
             t[3] += p[3];
         }
         self.sums.force2 = t[0];

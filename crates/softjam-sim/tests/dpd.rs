@@ -4,7 +4,9 @@
 use softjam_core::{Frame, PeriodicBox, Vector};
 use softjam_sim::dpd::{Params, Solver, Weight};
 use softjam_sim::init::{configuration, initial_system};
-use softjam_sim::{run, Diagnostics, DragKind, Observer, ObserverError, RunConfig, Schedule, System};
+use softjam_sim::{
+    run, Diagnostics, DragKind, Observer, ObserverError, RunConfig, Schedule, System,
+};
 use std::sync::atomic::AtomicBool;
 
 fn params(zeta0: f64) -> Params {
@@ -48,11 +50,17 @@ fn solve(sys: &System<2>, p: &Params) -> (Vec<Vector<2>>, Solver<2>) {
 }
 
 fn norm(x: &[Vector<2>]) -> f64 {
-    x.iter().map(|v| v[0] * v[0] + v[1] * v[1]).sum::<f64>().sqrt()
+    x.iter()
+        .map(|v| v[0] * v[0] + v[1] * v[1])
+        .sum::<f64>()
+        .sqrt()
 }
 
 fn sub(a: &[Vector<2>], b: &[Vector<2>]) -> Vec<Vector<2>> {
-    a.iter().zip(b).map(|(x, y)| [x[0] - y[0], x[1] - y[1]]).collect()
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| [x[0] - y[0], x[1] - y[1]])
+        .collect()
 }
 
 /// Two disks in contact along x: by symmetry v_1 = −v_2, so the drag equations give
@@ -94,7 +102,10 @@ fn a_pair_in_contact_relaxes_as_the_closed_form_and_its_centre_stays() {
         assert!(((s - solvent) / solvent).abs() > 0.1);
         let c = centre(&sys);
         for a in 0..2 {
-            assert!((c[a] - c0[a]).abs() < 1e-12, "centre moved: {c:?} from {c0:?}");
+            assert!(
+                (c[a] - c0[a]).abs() < 1e-12,
+                "centre moved: {c:?} from {c0:?}"
+            );
         }
     }
 }
@@ -205,7 +216,12 @@ fn conjugate_gradients_agree_with_a_dense_solve() {
     for i in 0..n {
         for p in 0..2 {
             let diff = (v[i][p] - sol[2 * i + p]).abs();
-            assert!(diff < 1e-9 * scale, "v[{i}][{p}] = {} vs {}", v[i][p], sol[2 * i + p]);
+            assert!(
+                diff < 1e-9 * scale,
+                "v[{i}][{p}] = {} vs {}",
+                v[i][p],
+                sol[2 * i + p]
+            );
         }
     }
 }
@@ -346,6 +362,24 @@ fn dpd_options_outside_their_range_are_named() {
     );
     let mut c = RunConfig::default();
     c.dpd.zeta0 = 0.1;
-    let e = c.validate().expect_err("dpd table without dpd drag").to_string();
+    let e = c
+        .validate()
+        .expect_err("dpd table without dpd drag")
+        .to_string();
     assert!(e.contains("dpd"), "{e}");
+}
+
+/// A solvent-drag run file written back has no drag keys, so its run key (a hash of that
+/// text) is the one it had before the DPD drag existed; a DPD one round-trips.
+#[test]
+fn the_drag_keys_are_written_only_when_they_are_not_the_default() {
+    let text = RunConfig::default().to_toml().expect("toml");
+    assert!(!text.contains("drag") && !text.contains("dpd"), "{text}");
+    let mut c = RunConfig {
+        drag: DragKind::Dpd,
+        ..RunConfig::default()
+    };
+    c.dpd.zeta0 = 0.25;
+    let back = RunConfig::from_toml(&c.to_toml().expect("toml")).expect("parses");
+    assert_eq!(back, c);
 }
