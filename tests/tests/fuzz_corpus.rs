@@ -197,3 +197,38 @@ fn mutated_run_and_pipeline_files_are_errors_or_plans() {
     }
     assert!(plans > 0 && plans < tried, "{plans} plans of {tried} files");
 }
+
+/// Parquet init tables with bytes changed, inserted, deleted or cut: each is read as a table or
+/// refused with an error naming the file; none panics out of softjam or allocates without bound.
+#[test]
+fn mutated_parquet_init_tables_are_errors_or_tables() {
+    let mut s = 5u64;
+    let (mut tables, mut tried) = (0, 0);
+    for (p, bytes) in inputs("init_parquet") {
+        let whole = softjam_sim::init::parquet_table::<2>(&bytes, "t.parquet");
+        assert!(whole.is_ok(), "{}: {:?}", p.display(), whole.err());
+        for _ in 0..400 {
+            let mut b = bytes.clone();
+            for _ in 0..1 + next(&mut s) % 8 {
+                let i = (next(&mut s) % b.len() as u64) as usize;
+                match next(&mut s) % 4 {
+                    0 => b[i] = next(&mut s) as u8,
+                    1 => b.insert(i, next(&mut s) as u8),
+                    2 => drop(b.remove(i)),
+                    _ => b[i] ^= 1 << (next(&mut s) % 8),
+                }
+            }
+            if next(&mut s) % 10 == 0 {
+                b.truncate((next(&mut s) % b.len() as u64) as usize);
+            }
+            tried += 1;
+            bounded(&p, b.len(), || {
+                match softjam_sim::init::parquet_table::<2>(&b, "t.parquet") {
+                    Ok(_) => tables += 1,
+                    Err(e) => assert!(e.to_string().contains("t.parquet"), "{e}"),
+                }
+            });
+        }
+    }
+    eprintln!("{tables} of {tried} mutated Parquet tables were still tables");
+}

@@ -151,45 +151,45 @@ pub fn read_table<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f6
 
 #[cfg(feature = "parquet")]
 fn read_parquet<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
-    use polars::prelude::*;
-    let fail = |reason: String| ConfigError::InitFile {
+    let bytes = std::fs::read(path).map_err(|e| ConfigError::InitFile {
         path: path.display().to_string(),
+        reason: e.to_string(),
+    })?;
+    parquet_table::<D>(&bytes, &path.display().to_string())
+}
+
+/// An initial table in Parquet from its bytes (`name` stands for the file in messages).
+/// Polars' reader can panic on a corrupt file instead of returning an error ("thrift bool
+/// field", slice ranges past the end: 1 in 30 randomly mutated small tables): that panic is
+/// caught here and reported as what it is, a file that cannot be read.
+#[cfg(feature = "parquet")]
+pub fn parquet_table<const D: usize>(
+    bytes: &[u8],
+    name: &str,
+) -> Result<(Vec<Vector<D>>, Vec<f64>), ConfigError> {
+    let fail = |reason: String| ConfigError::InitFile {
+        path: name.to_string(),
         reason,
     };
-    let file = std::fs::File::open(path).map_err(|e| fail(e.to_string()))?;
-    let df = ParquetReader::new(file)
-        .finish()
-        .map_err(|e| fail(e.to_string()))?;
-    let column = |name: &str| -> Result<Vec<f64>, ConfigError> {
-        let c = df.column(name).map_err(|_| {
-            fail(format!(
-                "no column `{name}` (found: {})",
-                df.get_column_names()
-                    .iter()
-                    .map(|s| s.as_str())
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            ))
-        })?;
-        let c = c
-            .cast(&DataType::Float64)
-            .map_err(|e| fail(format!("column `{name}`: {e}")))?;
-        let ca = c
-            .f64()
-            .map_err(|e| fail(format!("column `{name}`: {e}")))?
-            .clone();
-        (0..ca.len())
-            .map(|k| match ca.get(k) {
-                Some(v) if v.is_finite() => Ok(v),
-                other => Err(fail(format!(
-                    "row {k}: `{name}` = {other:?} is not a finite number"
-                ))),
-            })
-            .collect()
+    // The reader's panic is an answer here, not a bug of this program: keep its message off
+    // stderr while it reads (the hook is the process's, restored right after).
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    let read = std::panic::catch_unwind(|| parquet_columns::<D>(bytes));
+    std::panic::set_hook(hook);
+    let (cols, radii) = match read {
+        Ok(r) => r.map_err(fail)?,
+        Err(p) => {
+            let what = p
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| p.downcast_ref::<&str>().copied())
+                .unwrap_or("no message");
+            return Err(fail(format!(
+                "not a readable Parquet table (the reader failed: {what})"
+            )));
+        }
     };
-    let axes = ["x", "y", "z"];
-    let cols: Vec<Vec<f64>> = (0..D).map(|k| column(axes[k])).collect::<Result<_, _>>()?;
-    let radii = column("radius")?;
     if let Some((k, r)) = radii.iter().enumerate().find(|(_, r)| **r <= 0.0) {
         return Err(fail(format!("row {k}: `radius` = {r} must be positive")));
     }
@@ -209,6 +209,47 @@ fn read_parquet<const D: usize>(path: &Path) -> Result<(Vec<Vector<D>>, Vec<f64>
         })
         .collect();
     Ok((pos, radii))
+}
+
+/// The axis columns and the radii of a Parquet table, each checked finite.
+#[cfg(feature = "parquet")]
+#[allow(clippy::type_complexity)]
+fn parquet_columns<const D: usize>(bytes: &[u8]) -> Result<(Vec<Vec<f64>>, Vec<f64>), String> {
+    use polars::prelude::*;
+    let df = ParquetReader::new(std::io::Cursor::new(bytes))
+        .finish()
+        .map_err(|e| e.to_string())?;
+    let column = |name: &str| -> Result<Vec<f64>, String> {
+        let c = df.column(name).map_err(|_| {
+            format!(
+                "no column `{name}` (found: {})",
+                df.get_column_names()
+                    .iter()
+                    .map(|s| s.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?;
+        let c = c
+            .cast(&DataType::Float64)
+            .map_err(|e| format!("column `{name}`: {e}"))?;
+        let ca = c
+            .f64()
+            .map_err(|e| format!("column `{name}`: {e}"))?
+            .clone();
+        (0..ca.len())
+            .map(|k| match ca.get(k) {
+                Some(v) if v.is_finite() => Ok(v),
+                other => Err(format!(
+                    "row {k}: `{name}` = {other:?} is not a finite number"
+                )),
+            })
+            .collect()
+    };
+    let axes = ["x", "y", "z"];
+    let cols: Vec<Vec<f64>> = (0..D).map(|k| column(axes[k])).collect::<Result<_, _>>()?;
+    let radii = column("radius")?;
+    Ok((cols, radii))
 }
 
 #[cfg(not(feature = "parquet"))]
