@@ -43,13 +43,13 @@ fn rkc_config(dir: &Path) -> PathBuf {
 
 /// A DPD-drag run for the kill tests: its velocities come from a solve warm-started from the
 /// last ones, so a resumed run must restore those to repeat the uninterrupted one.
-fn dpd_config(dir: &Path) -> PathBuf {
+fn dpd_config(dir: &Path, integrator: &str) -> PathBuf {
     let p = dir.with_extension("toml");
     std::fs::write(
         &p,
-        "version = 1\nn = 4096\nt_end = 300.0\nseed = 4\ndrag = \"dpd\"\n\
+        format!("version = 1\nn = 4096\nt_end = 150.0\nseed = 4\ndrag = \"dpd\"\nintegrator = \"{integrator}\"\n\
          [dpd]\nzeta0 = 0.05\n[frames]\nper_decade = 5\n\
-         [record]\ncheckpoint_every_steps = 50\nflush_seconds = 0.05\nchunk_size = 65536\n",
+         [record]\ncheckpoint_every_steps = 10\nflush_seconds = 0.05\nchunk_size = 65536\n"),
     )
     .expect("config");
     p
@@ -241,11 +241,13 @@ fn rkc_sigkill_resumes_bit_for_bit() {
 
 #[test]
 fn dpd_sigkill_resumes_bit_for_bit() {
-    let name = "dpd-kill";
-    let Some((a, b)) = stopped_with(name, "-KILL", dpd_config(&tmp(name))) else {
-        return;
-    };
-    killed_resumes_like(&a, &b, name);
+    for integrator in ["euler", "rkc"] {
+        let name = format!("dpd-{integrator}-kill");
+        let Some((a, b)) = stopped_with(&name, "-KILL", dpd_config(&tmp(&name), integrator)) else {
+            continue;
+        };
+        killed_resumes_like(&a, &b, &name);
+    }
 }
 
 fn killed_resumes_like(a: &Path, b: &Path, name: &str) {

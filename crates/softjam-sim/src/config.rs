@@ -494,11 +494,11 @@ impl RunConfig {
                 "thermal noise is implemented for the solvent drag only (with drag = \"dpd\" it would have to be correlated between particles)",
             ));
         }
-        if self.integrator == IntegratorKind::Rkc {
+        if self.integrator == IntegratorKind::Rkc && d.weight == crate::dpd::Weight::GrootWarren {
             return Err(invalid(
-                "drag",
-                "dpd",
-                "drag = \"dpd\" runs with integrator = \"euler\" only so far (the stabilized integrator's stage count is set by the solvent-drag stiffness)",
+                "dpd.weight",
+                "groot-warren",
+                "the stabilized integrator needs weight = \"contact\" with drag = \"dpd\": its stage count uses the bound ρ ≤ 2/(ζ D_min²), which a weight vanishing at contact does not have",
             ));
         }
         Ok(Some(crate::dpd::Params {

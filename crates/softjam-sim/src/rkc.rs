@@ -239,6 +239,11 @@ impl<const D: usize> System<D> {
     /// does not advance here: this pass repeats, at the start of a run or a resumed run, the
     /// last pass of the step before, and a resumed run must continue bit for bit.
     pub fn compute_forces_and_stiffness(&mut self) -> (ForceSums, f64) {
+        if let Some(bound) = self.dpd_rho() {
+            // Cold, as the last pass of every step is: a resumed run repeats that pass here.
+            self.solve_cold_next();
+            return (self.compute_forces(), bound);
+        }
         self.evaluations += 1;
         let pair = self.pair_terms(false, true);
         let scratch = &self.scratch;
@@ -309,6 +314,9 @@ impl<const D: usize> System<D> {
         c: &Coefficients,
         norm: ErrorNorm,
     ) -> Result<(f64, f64), NeighbourError> {
+        if let Some(rho) = self.dpd_rho() {
+            return self.rkc_attempt_dpd(h, c, norm, rho);
+        }
         let moved = self.first_stage(c.mu1 * h);
         self.rebuild_if(moved)?;
         for &(mu, nu, mut_, gam) in &c.stages {
@@ -448,6 +456,113 @@ impl<const D: usize> System<D> {
             ErrorNorm::Rms => (sum / self.pos.len().max(1) as f64).sqrt(),
         };
         (err, st.rho_for_stages(bound))
+    }
+}
+
+/// The stabilized integrator with the DPD drag: the flow is dr/dt = v(r) = A(r)⁻¹F(r), and each
+/// stage's velocities come from a solve between the force pass and the stage update, so the
+/// stages are not fused with the pass as the solvent drag's are.
+impl<const D: usize> System<D> {
+    /// With the DPD drag (contact weight), the bound ρ(A⁻¹H) ≤ max over contacts of
+    /// U''/(ζw) = 2/(ζ D_min²): H = Σ_c [U'' P_c + (U'/r)(1 − P_c)] ⊗ (e_i − e_j)(e_i − e_j)ᵀ over
+    /// the contacts, with U' < 0 in contact, so xᵀHx ≤ Σ_c U''|P_c Δx_c|², while
+    /// xᵀAx ≥ Σ_c ζ|P_c Δx_c|² (ζ₀ only adds): the generalised eigenvalues of (H, A) are at most
+    /// max_c U''/ζ. None for the solvent drag.
+    pub(crate) fn dpd_rho(&self) -> Option<f64> {
+        let d = self.dpd.as_ref()?;
+        let r_min = self.radii.iter().fold(f64::INFINITY, |m, &r| m.min(r));
+        Some(2.0 / (d.zeta() * 4.0 * r_min * r_min))
+    }
+
+    fn rkc_attempt_dpd(
+        &mut self,
+        h: f64,
+        c: &Coefficients,
+        norm: ErrorNorm,
+        rho: f64,
+    ) -> Result<(f64, f64), NeighbourError> {
+        // The first solve of the step starts from v(y_n): the force buffer holds whatever the
+        // step before left in f0, which a resumed run does not have.
+        copy_into(&mut self.forces, &self.stages.f0);
+        let moved = self.first_stage(c.mu1 * h);
+        self.rebuild_if(moved)?;
+        for &(mu, nu, mut_, gam) in &c.stages {
+            self.compute_forces();
+            let moved = self.stage_from_forces(mu, nu, mut_ * h, gam * h);
+            self.rebuild_if(moved)?;
+        }
+        // The velocities at y_{n+1} are those a resumed run starts from, computed again from
+        // its checkpoint's positions: a solve from v = 0 gives them the same bits both times
+        // (the intermediate stages start from the stage before).
+        self.solve_cold_next();
+        self.compute_forces();
+        Ok((self.error_from_forces(h, norm), rho))
+    }
+
+    /// [`Self::stage`] with the stage's velocities already in `forces`.
+    fn stage_from_forces(&mut self, mu: f64, nu: f64, mh: f64, gh: f64) -> Moved {
+        let bx = self.bx;
+        let xb = self.list.build_positions();
+        let st = &mut self.stages;
+        let (f0, d1, fs) = (&st.f0, &st.d1, &self.forces);
+        let moved = self
+            .pos
+            .par_chunks_mut(CHUNK)
+            .zip(self.img.par_chunks_mut(CHUNK))
+            .zip(st.d2.par_chunks_mut(CHUNK))
+            .enumerate()
+            .map(|(k, ((xs, ims), dn))| {
+                let mut m = Moved::default();
+                let at = k * CHUNK;
+                for q in 0..xs.len() {
+                    let i = at + q;
+                    let (d, f) = (&mut dn[q], &fs[i]);
+                    let mut delta = [0.0; D];
+                    for a in 0..D {
+                        let new = mu * d1[i][a] + nu * d[a] + mh * f[a] + gh * f0[i][a];
+                        delta[a] = new - d1[i][a];
+                        d[a] = new;
+                    }
+                    m.push(euler_move(&bx, &mut xs[q], &mut ims[q], &delta, &xb[i]));
+                }
+                m
+            })
+            .reduce(Moved::default, Moved::merge);
+        std::mem::swap(&mut st.d1, &mut st.d2);
+        moved
+    }
+
+    /// The error estimate of [`Self::last_pass`] from the velocities in `forces`.
+    fn error_from_forces(&self, h: f64, norm: ErrorNorm) -> f64 {
+        let st = &self.stages;
+        let parts: Vec<(f64, f64)> = self
+            .forces
+            .par_chunks(CHUNK)
+            .zip(st.d1.par_chunks(CHUNK))
+            .zip(st.f0.par_chunks(CHUNK))
+            .map(|((fs, d), f0)| {
+                let (mut sum, mut max) = (0.0f64, 0.0f64);
+                for ((f1, d), f0) in fs.iter().zip(d).zip(f0) {
+                    let mut e2 = 0.0;
+                    for a in 0..D {
+                        let e = (-12.0 * d[a] + 6.0 * h * (f0[a] + f1[a])) / 15.0;
+                        e2 += e * e;
+                    }
+                    sum += e2;
+                    max = if e2 > max || e2.is_nan() { e2 } else { max };
+                }
+                (sum, max)
+            })
+            .collect();
+        let (mut sum, mut max) = (0.0f64, 0.0f64);
+        for &(s, m) in &parts {
+            sum += s;
+            max = if m > max || m.is_nan() { m } else { max };
+        }
+        match norm {
+            ErrorNorm::Max => max.sqrt(),
+            ErrorNorm::Rms => (sum / self.pos.len().max(1) as f64).sqrt(),
+        }
     }
 }
 

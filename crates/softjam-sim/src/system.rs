@@ -36,6 +36,21 @@ pub struct System<const D: usize> {
     pub(crate) dpd: Option<Box<Drag<D>>>,
 }
 
+impl<const D: usize> Drag<D> {
+    pub(crate) fn zeta(&self) -> f64 {
+        self.params.zeta
+    }
+}
+
+impl<const D: usize> System<D> {
+    /// The next DPD solve starts from v = 0 (no effect with solvent drag).
+    pub(crate) fn solve_cold_next(&mut self) {
+        if let Some(d) = self.dpd.as_mut() {
+            d.cold = true;
+        }
+    }
+}
+
 /// The DPD drag's parameters, solver and what its last solve gave.
 #[derive(Clone, Debug)]
 pub(crate) struct Drag<const D: usize> {
@@ -48,6 +63,9 @@ pub(crate) struct Drag<const D: usize> {
     last: crate::dpd::Solve,
     /// Σ_i F_i·v_i of the last evaluation.
     power: f64,
+    /// Start the next solve from v = 0 instead of the last velocities (then its result depends
+    /// on the configuration alone, as a resumed run's first evaluation needs).
+    pub(crate) cold: bool,
 }
 
 impl<const D: usize> System<D> {
@@ -148,6 +166,7 @@ impl<const D: usize> System<D> {
                 prev: Vec::new(),
                 last: Default::default(),
                 power: 0.0,
+                cold: false,
             })
         });
     }
@@ -177,7 +196,12 @@ impl<const D: usize> System<D> {
         let Some(d) = self.dpd.as_mut() else {
             return;
         };
-        d.other.clone_from(&d.prev);
+        if std::mem::take(&mut d.cold) {
+            d.other.clear();
+            d.other.resize(d.prev.len(), [0.0; D]);
+        } else {
+            d.other.clone_from(&d.prev);
+        }
         d.last = d.solver.solve(
             &d.params,
             &self.pos,

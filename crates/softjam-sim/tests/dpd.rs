@@ -244,7 +244,18 @@ impl Observer<2> for Keep {
 }
 
 fn dpd_run(zeta0: f64, threads: usize, n: u64, t_end: f64) -> Keep {
+    dpd_run_with(zeta0, threads, n, t_end, softjam_sim::IntegratorKind::Euler)
+}
+
+fn dpd_run_with(
+    zeta0: f64,
+    threads: usize,
+    n: u64,
+    t_end: f64,
+    integrator: softjam_sim::IntegratorKind,
+) -> Keep {
     let mut c = RunConfig {
+        integrator,
         n,
         phi: 0.9,
         seed: 2,
@@ -350,8 +361,10 @@ fn dpd_options_outside_their_range_are_named() {
     bad(
         &|c| {
             c.integrator = softjam_sim::IntegratorKind::Rkc;
+            c.dpd.weight = Weight::GrootWarren;
+            c.dpd.zeta0 = 0.1;
         },
-        "drag",
+        "dpd.weight",
     );
     bad(
         &|c| {
@@ -382,4 +395,83 @@ fn the_drag_keys_are_written_only_when_they_are_not_the_default() {
     c.dpd.zeta0 = 0.25;
     let back = RunConfig::from_toml(&c.to_toml().expect("toml")).expect("parses");
     assert_eq!(back, c);
+}
+
+/// The stabilized integrator with the DPD drag on the pair of the closed form: two disks at
+/// overlap s₀ = 0.2 relax as s₀ exp(−4t/((2ζ + ζ₀)D²)) through the run loop, to t = 20 (where
+/// s has fallen by e^−6.9 for ζ₀ = 0), with steps longer than the Euler cap.
+#[test]
+fn the_stabilized_integrator_relaxes_a_dpd_pair_as_the_closed_form() {
+    let dir = std::env::temp_dir().join(format!("softjam-dpd-pair-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("two.csv");
+    let d = 2.4f64;
+    let s0 = 0.2;
+    std::fs::write(
+        &path,
+        format!("x,y,radius\n5,5,1\n{},5,1.4\n", 5.0 + d * (1.0 - s0)),
+    )
+    .expect("write");
+    for zeta0 in [0.0, 0.5] {
+        let mut c = RunConfig {
+            n: 2,
+            t_end: 20.0,
+            drag: DragKind::Dpd,
+            integrator: softjam_sim::IntegratorKind::Rkc,
+            ..RunConfig::default()
+        };
+        c.rkc.tol = Some(1e-7);
+        c.dpd.zeta0 = zeta0;
+        c.dpd.tolerance = 1e-12;
+        c.init.kind = softjam_sim::InitKind::File;
+        c.init.path = Some(path.clone());
+        c.init.box_side = Some(20.0);
+        let plan = c.validate().expect("valid");
+        let conf = configuration::<2>(&plan).expect("configuration");
+        let mut sys = initial_system(&plan, &conf).expect("system");
+        let mut keep = Keep::default();
+        run(
+            &plan,
+            &mut sys,
+            &Schedule::new(vec![5.0, 20.0]),
+            &mut [&mut keep],
+            &AtomicBool::new(false),
+            Default::default(),
+        )
+        .expect("run");
+        let rate = 4.0 / ((2.0 + zeta0) * d * d);
+        for f in &keep.frames {
+            let r = (f.positions[0][0] - f.positions[1][0]).abs();
+            let s = 1.0 - r / d;
+            let want = s0 * (-rate * f.t).exp();
+            // The tolerance bounds each step's displacement error (units of R_s), so the
+            // error of s is absolute: a few 1e-7 per unit time.
+            assert!(
+                (s - want).abs() < 1e-6 + 1e-4 * want,
+                "zeta0 = {zeta0}, t = {}: s = {s}, closed form {want}",
+                f.t
+            );
+        }
+        let longest = keep.diags.iter().fold(0.0f64, |m, r| m.max(r.dt));
+        // Beyond the Euler cap of 0.1, at this tight tolerance.
+        assert!(longest > 0.1, "steps up to {longest}");
+    }
+}
+
+/// The stabilized integrator with the DPD drag: the same bits for any thread count, and the
+/// same relaxation as Euler's (energies at t = 20 within 2 %, from one start).
+#[test]
+fn a_stabilized_dpd_run_is_thread_independent_and_agrees_with_euler() {
+    use softjam_sim::IntegratorKind::{Euler, Rkc};
+    let (a, b) = (
+        dpd_run_with(0.05, 1, 3000, 20.0, Rkc),
+        dpd_run_with(0.05, 2, 3000, 20.0, Rkc),
+    );
+    assert_eq!(a.frames, b.frames);
+    let e = dpd_run_with(0.05, 2, 3000, 20.0, Euler);
+    let (vr, ve) = (
+        a.diags.last().expect("rows").energy,
+        e.diags.last().expect("rows").energy,
+    );
+    assert!(((vr - ve) / ve).abs() < 0.02, "V(20): rkc {vr}, euler {ve}");
 }
