@@ -70,7 +70,52 @@ fn run_columns(r: &RunItem, height: usize) -> Vec<Column> {
         Column::new("tol".into(), vec![c.rkc.tol_for(c.dim); height]),
         Column::new("temperature".into(), vec![c.temperature; height]),
         s("norm", c.rkc.norm.to_string()),
+        s("drag", format!("{:?}", c.drag).to_lowercase()),
+        Column::new(
+            "zeta0".into(),
+            vec![
+                if c.drag == softjam_sim::DragKind::Dpd {
+                    c.dpd.zeta0
+                } else {
+                    f64::NAN
+                };
+                height
+            ],
+        ),
     ]
+}
+
+/// Stacks tables whose columns may differ (a DPD run's `decay` has three more): the union of
+/// the columns in order of first appearance, null where a table lacks one.
+fn stack(frames: Vec<DataFrame>, out: &Path) -> Result<Option<DataFrame>, FigureError> {
+    let mut schema: Vec<(PlSmallStr, DataType)> = Vec::new();
+    for df in &frames {
+        for c in df.columns() {
+            if !schema.iter().any(|(n, _)| n == c.name()) {
+                schema.push((c.name().clone(), c.dtype().clone()));
+            }
+        }
+    }
+    let mut all: Option<DataFrame> = None;
+    for df in frames {
+        let h = df.height();
+        let cols: Vec<Column> = schema
+            .iter()
+            .map(|(name, dtype)| match df.column(name) {
+                Ok(c) => c.clone(),
+                Err(_) => Column::full_null(name.clone(), h, dtype),
+            })
+            .collect();
+        let df = DataFrame::new_infer_height(cols).map_err(|e| fail(out, e))?;
+        all = Some(match all {
+            None => df,
+            Some(mut acc) => {
+                acc.vstack_mut(&df).map_err(|e| fail(out, e))?;
+                acc
+            }
+        });
+    }
+    Ok(all)
 }
 
 /// For every analysis kind and every table it writes: `<out>/<table>.parquet`, the rows of all
@@ -102,7 +147,7 @@ pub fn combine(
             .collect();
         names.sort();
         for name in names {
-            let mut all: Option<DataFrame> = None;
+            let mut frames = Vec::new();
             for a in &items {
                 let run = plan
                     .runs
@@ -116,18 +161,11 @@ pub fn combine(
                 let df = read_df(&path)?;
                 let mut cols = run_columns(run, df.height());
                 cols.extend(df.columns().iter().cloned());
-                let df = DataFrame::new_infer_height(cols).map_err(|e| fail(&path, e))?;
-                all = Some(match all {
-                    None => df,
-                    Some(mut acc) => {
-                        acc.vstack_mut(&df).map_err(|e| fail(&path, e))?;
-                        acc
-                    }
-                });
+                frames.push(DataFrame::new_infer_height(cols).map_err(|e| fail(&path, e))?);
             }
-            if let Some(mut df) = all {
+            let p = out.join(format!("{name}.parquet"));
+            if let Some(mut df) = stack(frames, &p)? {
                 df.align_chunks_par();
-                let p = out.join(format!("{name}.parquet"));
                 write_df(&mut df, &p)?;
                 written.push(p);
             }
@@ -379,6 +417,29 @@ pub fn ensemble(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn tables_with_different_columns_stack_with_nulls() {
+        let a = DataFrame::new_infer_height(vec![
+            Column::new("t".into(), vec![1.0, 2.0]),
+            Column::new("v".into(), vec![0.5, 0.25]),
+        ])
+        .expect("a");
+        let b = DataFrame::new_infer_height(vec![
+            Column::new("t".into(), vec![3.0]),
+            Column::new("v".into(), vec![0.125]),
+            Column::new("cg".into(), vec![7u32]),
+        ])
+        .expect("b");
+        let df = stack(vec![a, b], Path::new("x.parquet"))
+            .expect("stacks")
+            .expect("rows");
+        assert_eq!(df.height(), 3);
+        let cg = df.column("cg").expect("cg");
+        assert_eq!(cg.null_count(), 2);
+        assert_eq!(cg.u32().expect("u32").get(2), Some(7));
+        assert_eq!(df.column("t").expect("t").f64().expect("f64").get(2), Some(3.0));
+    }
 
     #[test]
     fn nu_crossing_interpolates_in_log_lag() {
