@@ -2,6 +2,7 @@
 //! of frames, and their tables as Polars frames. Depends on the frame format and the shared
 //! geometry, never on the integrator.
 
+pub mod analyze;
 pub mod colour;
 pub mod correlate;
 pub mod fit;
@@ -12,6 +13,9 @@ pub mod speeds;
 pub mod synthetic;
 pub mod table;
 pub mod threshold;
+
+/// The version written into every table's metadata (the workspace's).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
 #[derive(Debug, thiserror::Error)]
 pub enum AnalysisError {

@@ -24,6 +24,41 @@ pub struct Args {
     /// Grid cell of the hybrid method's FFT part.
     #[arg(long, default_value_t = CELL)]
     pub cell: f64,
+    /// Only time reading every frame of this recording (best of `--reps`), the Rust side of
+    /// bench/python_read.py.
+    #[arg(long)]
+    pub replay: Option<std::path::PathBuf>,
+}
+
+/// Every frame of `path` decoded, best of `reps` opens.
+fn replay_file(path: &std::path::Path, reps: usize) -> Result<()> {
+    let (t, got) = best(reps, || -> Result<(usize, usize)> {
+        let r = softjam_record::Replay::open(path)?;
+        let (mut frames, mut particles) = (0, 0);
+        match r.dim() {
+            2 => {
+                for f in r.frames::<2>()? {
+                    particles += f?.len();
+                    frames += 1;
+                }
+            }
+            _ => {
+                for f in r.frames::<3>()? {
+                    particles += f?.len();
+                    frames += 1;
+                }
+            }
+        }
+        Ok((frames, particles))
+    });
+    let (frames, particles) = got?;
+    anyhow::ensure!(frames > 0, "{} holds no frames", path.display());
+    println!(
+        "replay of {}: {frames} frames, {particles} particle rows, {t:.4} s, {:.2} ms per frame",
+        path.display(),
+        1e3 * t / frames as f64
+    );
+    Ok(())
 }
 
 fn best<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
@@ -39,6 +74,9 @@ fn best<T>(reps: usize, mut f: impl FnMut() -> T) -> (f64, T) {
 }
 
 pub fn main(a: &Args) -> Result<()> {
+    if let Some(p) = &a.replay {
+        return replay_file(p, a.reps);
+    }
     let radii = species_radii(a.n);
     let l = box_length(2, &radii, 0.9);
     let bx = PeriodicBox::<2>::new(l);
@@ -57,7 +95,7 @@ pub fn main(a: &Args) -> Result<()> {
         })
         .collect();
     let (t_d2, d) = best(a.reps, || -> Result<Vec<f64>> {
-        let list = neighbours_within(&pos, &bx, 3.0)?;
+        let list = neighbours_within(&pos, &bx, softjam_analysis::analyze::D2_RADIUS)?;
         Ok(d2(&pos, &vel, &bx, &list))
     });
     let d = d?;

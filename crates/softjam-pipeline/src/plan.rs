@@ -103,15 +103,7 @@ impl Variant {
     }
 }
 
-pub const ANALYSES: [&str; 7] = [
-    "decay",
-    "speeds",
-    "fields",
-    "correlate",
-    "msd",
-    "intermittency",
-    "displacements",
-];
+pub const ANALYSES: [&str; 7] = softjam_analysis::analyze::NAMES;
 /// Every figure kind with the analysis whose tables it reads: one list, so a kind cannot be
 /// accepted here and drawn from the wrong tables.
 pub const FIGURE_SOURCES: [(&str, &str); 10] = [

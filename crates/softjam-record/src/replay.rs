@@ -401,6 +401,23 @@ impl Replay {
         }))
     }
 
+    /// Times of the frames in the readable part of the file, in file order, read without
+    /// decoding their arrays.
+    pub fn frame_times(&self) -> Result<Vec<f64>, ReplayError> {
+        let mut times = Vec::new();
+        for m in self.raw(|t| t == topics::FRAMES) {
+            match m {
+                Ok((_, h, data)) => times.push(
+                    softjam_schema::fast_frame::frame_time(&data)
+                        .map_err(|e| self.decode_err(topics::FRAMES, h.log_time, e))?,
+                ),
+                Err(ReplayError::Truncated { .. }) => break,
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(times)
+    }
+
     /// The frame whose time is nearest t.
     pub fn frame_nearest<const D: usize>(&self, t: f64) -> Result<Frame<D>, ReplayError> {
         let target = crate::log_time(t);

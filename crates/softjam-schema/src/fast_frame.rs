@@ -213,6 +213,14 @@ pub fn frame_from_bytes<const D: usize>(
     }
 }
 
+/// A Frame message's time, without decoding its arrays.
+pub fn frame_time(data: &[u8]) -> Result<f64, prost::DecodeError> {
+    match parts(data) {
+        Some(p) => Ok(p.t),
+        None => wire::Frame::decode(data).map(|w| w.t),
+    }
+}
+
 /// The fast reader against prost + `convert` on one message: `Ok` when both give the same
 /// frame (compared as Debug text, which tells -0.0 from 0.0 and matches NaN with NaN) or both
 /// an error. What the differential fuzz target (`fuzz/`) and its regression test check.

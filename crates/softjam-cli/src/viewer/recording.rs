@@ -103,7 +103,7 @@ fn input_name(r: &Replay) -> String {
 }
 
 fn fields<const D: usize>(rec: &RecordingStream, f: &Frame<D>) -> Result<()> {
-    let (s, d2, _, rate) = crate::analyze::frame_fields(f, scene::D2_RADIUS)?;
+    let (s, d2, _, rate) = softjam_analysis::analyze::frame_fields(f, scene::D2_RADIUS)?;
     let abs: Vec<f64> = rate.iter().map(|x| x.abs()).collect();
     let maps = [
         by_log_value(&d2),

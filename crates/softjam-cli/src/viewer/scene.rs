@@ -14,10 +14,7 @@ pub const BOX: &str = "box";
 /// Simulated time as a duration (one model time unit shown as one second), and the step.
 pub const TIME: &str = "t";
 pub const STEP: &str = "step";
-/// Fraction flagged in the χ colourings, as in the letter.
-pub const HOT_FRACTION: f64 = 0.1;
-/// Neighbour radius of D² (softjam-analyze fields' default).
-pub const D2_RADIUS: f64 = 3.0;
+pub use softjam_analysis::analyze::{D2_RADIUS, HOT_FRACTION};
 
 pub fn open(target: &Target, application: &'static str) -> Result<RecordingStream> {
     let b = rerun::RecordingStreamBuilder::new(application);

@@ -1,0 +1,124 @@
+"""softjam from Python: read recordings of aging soft jammed packings and run softjam's
+analyses on them, with the same options, defaults and messages as the command line.
+
+>>> import softjam
+>>> rec = softjam.open("run.mcap")
+>>> rec.diagnostics()            # polars DataFrame, a row per recorded step
+>>> f = rec.frame(1000.0)        # nearest frame: numpy arrays
+>>> tables = softjam.analyze.decay(rec)
+>>> tables["decay_fits"]
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Dict, Iterator, List
+
+import numpy as np
+import polars as pl
+
+from . import _softjam
+from ._softjam import SoftjamError, __version__
+
+__all__ = ["open", "Recording", "Frame", "SoftjamError", "analyze", "__version__"]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One particle frame. Positions are wrapped into [0, L) with integer image counts
+    (unwrapped = positions + images * box_side); velocities are v_i = F_i at t; particle i
+    is row i (`ids` is 0..n-1)."""
+
+    step: int
+    t: float
+    box_side: float
+    positions: np.ndarray
+    images: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
+    ids: np.ndarray
+
+    def unwrapped(self) -> np.ndarray:
+        """Positions with the images added back: continuous trajectories across frames."""
+        return self.positions + self.images * self.box_side
+
+
+class Recording:
+    """A softjam recording opened for reading (see `softjam.open`)."""
+
+    def __init__(self, inner: _softjam.Recording) -> None:
+        self._inner = inner
+        header = inner._header()
+        self._radii = np.frombuffer(header.pop("radii"), dtype="<f8")
+        self._dim = int(header["dim"])
+        self.header: Dict[str, Any] = header
+        """The run header, with `config` the resolved run configuration (every key)."""
+
+    @property
+    def times(self) -> List[float]:
+        """Times of the readable frames, in file order."""
+        return self._inner.times
+
+    @property
+    def dim(self) -> int:
+        return self._dim
+
+    @property
+    def radii(self) -> np.ndarray:
+        return self._radii
+
+    def diagnostics(self) -> pl.DataFrame:
+        """Per-step diagnostics (t, step, V, v_rms, v_max, dV/dt, dt, …) as a DataFrame."""
+        return pl.DataFrame(self._inner._diagnostics())
+
+    def tracers(self) -> pl.DataFrame:
+        """Tracer samples as one long table: t, step, id, x, y[, z], vx, vy[, vz] (each
+        sample holds the tracers and their neighbours)."""
+        return pl.DataFrame(self._inner._tracers())
+
+    def frame(self, t: float) -> Frame:
+        """The recorded frame nearest time t."""
+        return self._shape(self._inner._frame(float(t)))
+
+    def frames(self) -> Iterator[Frame]:
+        """Every readable frame in time order, one decoded at a time."""
+        for raw in self._inner._frames():
+            yield self._shape(raw)
+
+    def __iter__(self) -> Iterator[Frame]:
+        return self.frames()
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+    def __repr__(self) -> str:
+        h = self.header
+        return (
+            f"<softjam.Recording {h['path']}: d = {h['dim']}, N = {h['n']}, "
+            f"phi = {h['phi']:.4f}, {len(self)} frames>"
+        )
+
+    def _shape(self, raw: tuple) -> Frame:
+        step, t, box_side, pos, img, vel = raw
+        d = self._dim
+        n = len(self._radii)
+        return Frame(
+            step=step,
+            t=t,
+            box_side=box_side,
+            positions=np.frombuffer(pos, dtype="<f8").reshape(n, d),
+            images=np.frombuffer(img, dtype="<i4").reshape(n, d),
+            velocities=np.frombuffer(vel, dtype="<f8").reshape(n, d),
+            radii=self._radii,
+            ids=np.arange(n, dtype=np.uint32),
+        )
+
+
+def open(path: "str | Any", *, allow_truncated: bool = False) -> Recording:  # noqa: A001
+    """Opens a recording. A truncated or unfinished file raises SoftjamError unless
+    `allow_truncated=True`; then its readable part (up to the last complete chunk) is read,
+    and the analyses' tables say so in their metadata."""
+    return Recording(_softjam.open(str(path), allow_truncated))
+
+
+from . import analyze  # noqa: E402  (needs Recording above)
