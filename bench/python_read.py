@@ -26,10 +26,11 @@ import softjam
 
 def via_softjam(path):
     rec = softjam.open(path)
-    n = 0
+    frames, n = 0, 0
     for f in rec.frames():
         n += f.positions.shape[0] + f.images.shape[0] + f.velocities.shape[0]
-    return len(rec.times), n
+        frames += 1
+    return frames, n
 
 
 def via_mcap(path):

@@ -60,6 +60,11 @@ class Recording:
         return self._inner.times
 
     @property
+    def truncated(self) -> bool:
+        """True when the file was not finished (a killed run, a full disk) or is cut short."""
+        return self._inner.truncated
+
+    @property
     def dim(self) -> int:
         return self._dim
 

@@ -9,7 +9,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
 use softjam_analysis::analyze::Recording as Rec;
 use softjam_core::Frame;
-use softjam_record::ReplayError;
+use softjam_record::{RawMessage, ReplayError};
+use softjam_schema::fast_frame::{frame_from_bytes, images_into, packed_frame, PackedVelocities};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -52,6 +53,50 @@ fn frame_tuple<'py, const D: usize>(py: Python<'py>, f: &Frame<D>) -> PyResult<B
         i32s(py, &f.images),
         f64s(py, &f.velocities),
     )
+        .into_pyobject(py)
+        .map(|t| t.into_any())
+}
+
+/// A frame message as that tuple: the packed arrays copied straight out of the message
+/// (positions and f64 velocities are the stored bytes; images are varints, decoded into the
+/// buffer), or, for an encoding softjam does not write, through the full decoder.
+fn message_tuple<'py, const D: usize>(
+    py: Python<'py>,
+    data: &[u8],
+    radii: &[f64],
+) -> PyResult<Bound<'py, PyAny>> {
+    let n = radii.len();
+    let p = match packed_frame::<D>(data, n) {
+        Some(Ok(p)) => p,
+        Some(Err(e)) => return Err(error(e)),
+        None => {
+            let f = frame_from_bytes::<D>(data, radii).map_err(error)?;
+            return frame_tuple(py, &f);
+        }
+    };
+    let positions = PyBytes::new(py, p.positions);
+    let images = PyBytes::new_with(py, n * D * 4, |b| {
+        if images_into(p.images, b) {
+            Ok(())
+        } else {
+            Err(error(format!(
+                "frame at t = {}: its image counts are not {} packed varints (a corrupt message)",
+                p.t,
+                n * D
+            )))
+        }
+    })?;
+    let velocities = match p.velocities {
+        PackedVelocities::F64(v) => PyBytes::new(py, v),
+        PackedVelocities::F32(v) => PyBytes::new_with(py, n * D * 8, |b| {
+            for (o, c) in b.chunks_exact_mut(8).zip(v.chunks_exact(4)) {
+                let x = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+                o.copy_from_slice(&f64::from(x).to_le_bytes());
+            }
+            Ok(())
+        })?,
+    };
+    (p.step, p.t, p.box_side, positions, images, velocities)
         .into_pyobject(py)
         .map(|t| t.into_any())
 }
@@ -111,7 +156,6 @@ impl Recording {
         d.set_item("tracer_ids", h.tracer_ids.clone())?;
         d.set_item("t_start", h.t_start)?;
         d.set_item("step_start", h.step_start)?;
-        d.set_item("truncated", self.inner.truncated())?;
         d.set_item("finished", self.inner.replay().is_finished())?;
         d.set_item("path", self.inner.replay().path())?;
         let radii: Vec<u8> = h.radii.iter().flat_map(|r| r.to_le_bytes()).collect();
@@ -119,16 +163,25 @@ impl Recording {
         Ok(d)
     }
 
-    /// Times of the readable frames, in file order.
+    /// Times of the readable frames, in file order (the first call reads the file through).
     #[getter]
-    fn times(&self) -> Vec<f64> {
-        self.inner.frame_times().to_vec()
+    fn times(&self, py: Python<'_>) -> PyResult<Vec<f64>> {
+        let rec = self.inner.clone();
+        py.detach(move || rec.frame_times().map(<[f64]>::to_vec))
+            .map_err(error)
+    }
+
+    /// True when the file was not finished or is cut short.
+    #[getter]
+    fn truncated(&self, py: Python<'_>) -> PyResult<bool> {
+        let rec = self.inner.clone();
+        py.detach(move || rec.truncated()).map_err(error)
     }
 
     /// Per-step diagnostics as an Arrow stream (`t`, `step`, `V`, `v_rms`, …).
     fn _diagnostics(&self, py: Python<'_>) -> PyResult<ArrowStream> {
         let rec = self.inner.clone();
-        let allow = rec.truncated();
+        let allow = rec.allow_truncated();
         let (df, _) = py
             .detach(move || rec.replay().diagnostics_frame(allow))
             .map_err(error)?;
@@ -137,21 +190,17 @@ impl Recording {
 
     /// The frame nearest `t`, as a tuple for the Python side.
     fn _frame<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyAny>> {
-        let rec = self.inner.clone();
-        match rec.dim() {
-            2 => {
-                let f = py.detach(move || rec.replay().frame_nearest::<2>(t)).map_err(error)?;
-                frame_tuple(py, &f)
-            }
-            _ => {
-                let f = py.detach(move || rec.replay().frame_nearest::<3>(t)).map_err(error)?;
-                frame_tuple(py, &f)
-            }
+        let r = self.inner.replay();
+        let m = r.frame_message_nearest(t).map_err(error)?;
+        let radii = &r.header().radii;
+        match r.dim() {
+            2 => message_tuple::<2>(py, &m, radii),
+            _ => message_tuple::<3>(py, &m, radii),
         }
     }
 
     /// Every readable frame in file order, decoded one at a time.
-    fn _frames(&self) -> PyResult<Frames> {
+    fn _frames(&self) -> Frames {
         Frames::new(self.inner.clone())
     }
 
@@ -175,7 +224,7 @@ fn tracers<const D: usize>(rec: &Rec) -> Result<DataFrame, String> {
     for s in rec.replay().tracer_samples::<D>().map_err(|e| e.to_string())? {
         let s = match s {
             Ok(s) => s,
-            Err(ReplayError::Truncated { .. }) if rec.truncated() => break,
+            Err(ReplayError::Truncated { .. }) if rec.allow_truncated() => break,
             Err(e) => return Err(e.to_string()),
         };
         for (k, &i) in s.ids.iter().enumerate() {
@@ -202,12 +251,7 @@ fn tracers<const D: usize>(rec: &Rec) -> Result<DataFrame, String> {
     DataFrame::new_infer_height(cols).map_err(|e| e.to_string())
 }
 
-type FrameIter<'a> = Box<dyn Iterator<Item = Result<AnyFrame, ReplayError>> + 'a>;
-
-enum AnyFrame {
-    Two(Frame<2>),
-    Three(Frame<3>),
-}
+type FrameIter<'a> = Box<dyn Iterator<Item = Result<RawMessage<'a>, ReplayError>> + 'a>;
 
 self_cell::self_cell!(
     struct FramesCell {
@@ -217,24 +261,17 @@ self_cell::self_cell!(
     }
 );
 
-/// The frames of a recording, one decoded per `next`; owns (a share of) the recording.
+/// The frames of a recording, one per `next`; owns (a share of) the recording.
 #[pyclass(unsendable, name = "Frames", module = "softjam._softjam")]
 pub struct Frames {
     cell: FramesCell,
 }
 
 impl Frames {
-    fn new(rec: Arc<Rec>) -> PyResult<Self> {
-        // Built inside the cell, borrowing its owner; a dimension mismatch cannot happen (the
-        // dimension is the header's), so the iterators' errors surface per item.
-        let cell = FramesCell::try_new(rec, |r| -> Result<FrameIter<'_>, ReplayError> {
-            Ok(match r.dim() {
-                2 => Box::new(r.replay().frames::<2>()?.map(|f| f.map(AnyFrame::Two))),
-                _ => Box::new(r.replay().frames::<3>()?.map(|f| f.map(AnyFrame::Three))),
-            })
-        })
-        .map_err(error)?;
-        Ok(Self { cell })
+    fn new(rec: Arc<Rec>) -> Self {
+        Self {
+            cell: FramesCell::new(rec, |r| Box::new(r.replay().frame_messages())),
+        }
     }
 }
 
@@ -245,15 +282,18 @@ impl Frames {
     }
 
     fn __next__<'py>(&mut self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        let allow = self.cell.borrow_owner().truncated();
-        let next = self.cell.with_dependent_mut(|_, it| it.next());
-        match next {
-            None => Ok(None),
-            Some(Ok(AnyFrame::Two(f))) => frame_tuple(py, &f).map(Some),
-            Some(Ok(AnyFrame::Three(f))) => frame_tuple(py, &f).map(Some),
-            Some(Err(ReplayError::Truncated { .. })) if allow => Ok(None),
-            Some(Err(e)) => Err(error(e)),
-        }
+        self.cell.with_dependent_mut(|rec, it| {
+            let r = rec.replay();
+            match it.next() {
+                None => Ok(None),
+                Some(Ok(m)) => match r.dim() {
+                    2 => message_tuple::<2>(py, &m, &r.header().radii).map(Some),
+                    _ => message_tuple::<3>(py, &m, &r.header().radii).map(Some),
+                },
+                Some(Err(ReplayError::Truncated { .. })) if rec.allow_truncated() => Ok(None),
+                Some(Err(e)) => Err(error(e)),
+            }
+        })
     }
 }
 

@@ -91,7 +91,7 @@ def test_truncated_needs_allow_truncated(rec2, tmp_path):
         softjam.open(cut)
     rec = softjam.open(cut, allow_truncated=True)
     full = softjam.open(rec2)
-    assert rec.header["truncated"] is True
+    assert rec.truncated is True and full.truncated is False
     assert 0 < len(rec.times) < len(full.times)
     got = list(rec.frames())
     assert len(got) == len(rec.times)

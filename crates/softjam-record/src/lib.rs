@@ -9,7 +9,7 @@ pub mod replay;
 pub mod topics;
 
 pub use recorder::{Compression, RecordOptions, Recorder};
-pub use replay::{Replay, ReplayError, Sample};
+pub use replay::{RawMessage, Replay, ReplayError, Sample};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {

@@ -159,6 +159,19 @@ impl std::ops::Deref for Bytes {
     }
 }
 
+/// One message's bytes, borrowed from the mapped file or its decompressed chunk.
+pub struct RawMessage<'a> {
+    pub log_time: u64,
+    data: Data<'a>,
+}
+
+impl std::ops::Deref for RawMessage<'_> {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.data
+    }
+}
+
 /// An open recording.
 pub struct Replay {
     path: PathBuf,
@@ -401,46 +414,40 @@ impl Replay {
         }))
     }
 
-    /// Times of the frames in the readable part of the file, in file order, read without
-    /// decoding their arrays.
-    pub fn frame_times(&self) -> Result<Vec<f64>, ReplayError> {
-        let mut times = Vec::new();
-        for m in self.raw(|t| t == topics::FRAMES) {
-            match m {
-                Ok((_, h, data)) => times.push(
-                    softjam_schema::fast_frame::frame_time(&data)
-                        .map_err(|e| self.decode_err(topics::FRAMES, h.log_time, e))?,
-                ),
-                Err(ReplayError::Truncated { .. }) => break,
-                Err(e) => return Err(e),
-            }
-        }
-        Ok(times)
-    }
-
     /// The frame whose time is nearest t.
     pub fn frame_nearest<const D: usize>(&self, t: f64) -> Result<Frame<D>, ReplayError> {
+        let m = self.frame_message_nearest(t)?;
+        self.check_dim::<D>()?;
+        self.decode_frame::<D>(&m.data, m.log_time)
+    }
+
+    /// The bytes of the /frames message whose time is nearest t.
+    pub fn frame_message_nearest(&self, t: f64) -> Result<RawMessage<'_>, ReplayError> {
         let target = crate::log_time(t);
         // Only /frames messages are looked at, and the best one is kept, not copied.
-        let mut best: Option<(u64, Data<'_>)> = None;
-        for m in self.raw(|t| t == topics::FRAMES) {
-            let (_, h, data) = match m {
+        let mut best: Option<RawMessage<'_>> = None;
+        for m in self.frame_messages() {
+            let m = match m {
                 Ok(m) => m,
                 Err(ReplayError::Truncated { .. }) if best.is_some() => break,
                 Err(e) => return Err(e),
             };
             if best
                 .as_ref()
-                .is_none_or(|b| h.log_time.abs_diff(target) < b.0.abs_diff(target))
+                .is_none_or(|b| m.log_time.abs_diff(target) < b.log_time.abs_diff(target))
             {
-                best = Some((h.log_time, data));
+                best = Some(m);
             }
         }
-        let (log_time, data) = best.ok_or_else(|| {
-            self.missing(topics::FRAMES, " (the run's schedule recorded no frames)")
-        })?;
-        self.check_dim::<D>()?;
-        self.decode_frame::<D>(&data, log_time)
+        best.ok_or_else(|| self.missing(topics::FRAMES, " (the run's schedule recorded no frames)"))
+    }
+
+    /// The bytes of every /frames message in file order, for readers that decode the fields
+    /// themselves (the Python package copies the packed arrays straight into its buffers);
+    /// the last item is an error if the file is cut short.
+    pub fn frame_messages(&self) -> impl Iterator<Item = Result<RawMessage<'_>, ReplayError>> + '_ {
+        self.raw(|t| t == topics::FRAMES)
+            .map(|m| m.map(|(_, h, data)| RawMessage { log_time: h.log_time, data }))
     }
 
     /// One /frames message into a `Frame` (softjam_schema::fast_frame).

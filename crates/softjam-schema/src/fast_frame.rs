@@ -213,6 +213,106 @@ pub fn frame_from_bytes<const D: usize>(
     }
 }
 
+/// A frame's velocities as stored: packed f64 or, for `velocity_precision = "f32"`, packed f32.
+pub enum PackedVelocities<'a> {
+    F64(&'a [u8]),
+    F32(&'a [u8]),
+}
+
+/// A Frame message's arrays as the packed little-endian bytes they are stored in, for readers
+/// that copy them straight into buffers of their own (the Python package): positions are
+/// n·D f64, images n·D zigzag varints (see [`images_into`]).
+pub struct PackedFrame<'a> {
+    pub step: u64,
+    pub t: f64,
+    pub box_side: f64,
+    pub positions: &'a [u8],
+    pub images: &'a [u8],
+    pub velocities: PackedVelocities<'a>,
+}
+
+/// The packed arrays of a Frame message of n particles in D dimensions, with the lengths, the
+/// box side and the positions checked as [`frame_from_bytes`] checks them; None for an
+/// encoding softjam does not write (then decode with [`frame_from_bytes`]).
+pub fn packed_frame<const D: usize>(
+    data: &[u8],
+    n: usize,
+) -> Option<Result<PackedFrame<'_>, WireError>> {
+    let p = parts(data)?;
+    let check = || -> Result<PackedFrame<'_>, WireError> {
+        if p.dim as usize != D {
+            return Err(WireError::Dimension {
+                what: "frame",
+                expected: D,
+                found: p.dim,
+            });
+        }
+        let len = |what, bytes: &[u8], width: usize| {
+            if bytes.len() == n * D * width {
+                Ok(())
+            } else {
+                Err(WireError::Length {
+                    what,
+                    expected: n * D,
+                    found: bytes.len() / width,
+                })
+            }
+        };
+        len("frame positions", p.positions, 8)?;
+        let velocities = if p.velocities_f32.is_empty() {
+            len("frame velocities", p.velocities, 8)?;
+            PackedVelocities::F64(p.velocities)
+        } else {
+            len("frame velocities", p.velocities_f32, 4)?;
+            PackedVelocities::F32(p.velocities_f32)
+        };
+        convert::check_box_side("frame", p.box_side)?;
+        if let Some(x) = p
+            .positions
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8])))
+            .find(|x| !x.is_finite())
+        {
+            return Err(WireError::Value {
+                what: "frame",
+                field: "positions",
+                value: x.to_string(),
+                allowed: "must be finite",
+            });
+        }
+        Ok(PackedFrame {
+            step: p.step,
+            t: p.t,
+            box_side: p.box_side,
+            positions: p.positions,
+            images: p.images,
+            velocities,
+        })
+    };
+    Some(check())
+}
+
+/// Decodes packed zigzag-varint image counts into `out` as little-endian i32, 4 bytes each;
+/// false unless they fill `out` exactly.
+pub fn images_into(images: &[u8], out: &mut [u8]) -> bool {
+    let mut at = 0;
+    for slot in out.chunks_exact_mut(4) {
+        let v = match images.get(at) {
+            Some(&b) if b < 0x80 => {
+                at += 1;
+                u32::from(b)
+            }
+            Some(_) => match varint(images, &mut at).and_then(|v| u32::try_from(v).ok()) {
+                Some(v) => v,
+                None => return false,
+            },
+            None => return false,
+        };
+        slot.copy_from_slice(&(((v >> 1) as i32) ^ -((v & 1) as i32)).to_le_bytes());
+    }
+    at == images.len() && out.len() % 4 == 0
+}
+
 /// A Frame message's time, without decoding its arrays.
 pub fn frame_time(data: &[u8]) -> Result<f64, prost::DecodeError> {
     match parts(data) {

@@ -29,7 +29,7 @@ impl Default for DecayOptions {
 pub fn decay(rec: &Recording, o: &DecayOptions, sink: &mut dyn Sink) -> Result<(), AnalysisError> {
     let job = rec.job(
         "decay",
-        rec.frame_times().to_vec(),
+        rec.frame_times()?.to_vec(),
         &[
             ("fit_min", o.fit_min.to_string()),
             ("fit_max", format!("{:?}", o.fit_max)),

@@ -130,41 +130,95 @@ impl Sink for Tables {
     }
 }
 
-/// A recording opened for analysis: its replay, the times of its readable frames, and whether
-/// it is truncated (then analysed only when asked to be).
+/// A recording opened for analysis: its replay and, from one pass over its messages made when
+/// first needed, the times of its readable frames, whether it is cut short, and a hash of its
+/// messages. A cut file is analysed only when asked to be.
 pub struct Recording {
     replay: Replay,
-    recorded: Vec<f64>,
     allow_truncated: bool,
-    truncated: bool,
-    messages: OnceLock<String>,
+    scan: OnceLock<Scan>,
+}
+
+struct Scan {
+    frame_times: Vec<f64>,
+    /// Why the readable part ends early, if it does.
+    cut: Option<String>,
+    messages: String,
 }
 
 impl Recording {
-    /// Opens `path`; a truncated or unfinished file is an error unless `allow_truncated`, and
-    /// then its readable part is analysed (and the tables say so in their metadata).
+    /// Opens `path`. A file that was not finished (no summary at its end: a killed run, a full
+    /// disk) is read through at once, and one that is cut short is an error unless
+    /// `allow_truncated`; then its readable part is analysed (and the tables say so in their
+    /// metadata). A finished file is read only when an analysis needs it.
     pub fn open(path: &Path, allow_truncated: bool) -> Result<Self, AnalysisError> {
         Self::from_replay(Replay::open(path)?, allow_truncated)
     }
 
     pub fn from_replay(replay: Replay, allow_truncated: bool) -> Result<Self, AnalysisError> {
-        let st = replay.stats()?;
-        let truncated = st.truncated.is_some() || !replay.is_finished();
-        if let Some(why) = &st.truncated {
-            if !allow_truncated {
-                return Err(AnalysisError::Other(format!(
-                    "{why}\nanalyse the readable part with --allow-truncated, or repair the file with `softjam-sim recover`"
-                )));
-            }
-        }
-        let recorded = replay.frame_times()?;
-        Ok(Self {
+        let r = Self {
             replay,
-            recorded,
             allow_truncated,
-            truncated,
-            messages: OnceLock::new(),
-        })
+            scan: OnceLock::new(),
+        };
+        if !r.replay.is_finished() {
+            r.scan()?;
+        }
+        Ok(r)
+    }
+
+    /// The one pass: frame times (read without decoding the arrays), where the file is cut,
+    /// and BLAKE3 of every readable message (topic, log_time, sequence, data) in file order.
+    /// The tables name their input by that hash rather than by the file's bytes, whose chunk
+    /// boundaries follow wall-clock flushes, so a rerun elsewhere gives byte-identical tables.
+    fn scan(&self) -> Result<&Scan, AnalysisError> {
+        if self.scan.get().is_none() {
+            let mut h = blake3::Hasher::new();
+            let mut frame_times = Vec::new();
+            let mut cut = None;
+            for s in self.replay.samples()? {
+                match s {
+                    Ok(s) => {
+                        h.update(s.topic.as_bytes());
+                        h.update(&s.log_time.to_le_bytes());
+                        h.update(&s.sequence.to_le_bytes());
+                        h.update(&(s.data.len() as u64).to_le_bytes());
+                        h.update(&s.data);
+                        if s.topic == softjam_record::topics::FRAMES {
+                            frame_times.push(
+                                softjam_schema::fast_frame::frame_time(&s.data).map_err(|e| {
+                                    AnalysisError::Other(format!(
+                                        "{}: a /frames message at log_time {} does not decode: {e}",
+                                        self.replay.path().display(),
+                                        s.log_time
+                                    ))
+                                })?,
+                            );
+                        }
+                    }
+                    Err(e @ ReplayError::Truncated { .. }) => {
+                        cut = Some(e.to_string());
+                        break;
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
+            if let Some(why) = &cut {
+                if !self.allow_truncated {
+                    return Err(AnalysisError::Other(format!(
+                        "{why}\nanalyse the readable part with --allow-truncated, or repair the file with `softjam-sim recover`"
+                    )));
+                }
+            }
+            let _ = self.scan.set(Scan {
+                frame_times,
+                cut,
+                messages: h.finalize().to_hex().to_string(),
+            });
+        }
+        self.scan
+            .get()
+            .ok_or_else(|| AnalysisError::Other("the recording's scan was not kept".into()))
     }
 
     pub fn replay(&self) -> &Replay {
@@ -172,12 +226,17 @@ impl Recording {
     }
 
     /// Times of the readable frames, in file order.
-    pub fn frame_times(&self) -> &[f64] {
-        &self.recorded
+    pub fn frame_times(&self) -> Result<&[f64], AnalysisError> {
+        Ok(&self.scan()?.frame_times)
     }
 
-    pub fn truncated(&self) -> bool {
-        self.truncated
+    /// True when the file was not finished or is cut short (this reads it through once).
+    pub fn truncated(&self) -> Result<bool, AnalysisError> {
+        Ok(!self.replay.is_finished() || self.scan()?.cut.is_some())
+    }
+
+    pub fn allow_truncated(&self) -> bool {
+        self.allow_truncated
     }
 
     pub fn dim(&self) -> usize {
@@ -186,30 +245,6 @@ impl Recording {
 
     pub fn box_side(&self) -> f64 {
         self.replay.header().box_side
-    }
-
-    /// BLAKE3 of every readable message (topic, log_time, sequence, data) in file order: the
-    /// tables name their input by this rather than by the file's bytes, whose chunk boundaries
-    /// follow wall-clock flushes, so a rerun elsewhere gives byte-identical tables.
-    fn messages_hash(&self) -> Result<&str, AnalysisError> {
-        if let Some(h) = self.messages.get() {
-            return Ok(h);
-        }
-        let mut h = blake3::Hasher::new();
-        for s in self.replay.samples()? {
-            match s {
-                Ok(s) => {
-                    h.update(s.topic.as_bytes());
-                    h.update(&s.log_time.to_le_bytes());
-                    h.update(&s.sequence.to_le_bytes());
-                    h.update(&(s.data.len() as u64).to_le_bytes());
-                    h.update(&s.data);
-                }
-                Err(ReplayError::Truncated { .. }) => break,
-                Err(e) => return Err(e.into()),
-            }
-        }
-        Ok(self.messages.get_or_init(|| h.finalize().to_hex().to_string()))
     }
 
     /// One analysis' view: the frames it uses and its tables' metadata.
@@ -231,9 +266,9 @@ impl Recording {
             ),
             (
                 "input_messages_blake3".to_string(),
-                self.messages_hash()?.to_string(),
+                self.scan()?.messages.clone(),
             ),
-            ("input_truncated".to_string(), self.truncated.to_string()),
+            ("input_truncated".to_string(), self.truncated()?.to_string()),
             ("frame_times".to_string(), format!("{frame_times:?}")),
             // The box, so plots need not guess it from the coordinates.
             ("box_side".to_string(), self.box_side().to_string()),
@@ -253,7 +288,7 @@ impl Recording {
 
     /// The recorded frames nearest the asked times (all frames when none are asked).
     fn select(&self, asked: &[f64]) -> Result<Vec<f64>, AnalysisError> {
-        select_times(&self.recorded, asked)
+        select_times(self.frame_times()?, asked)
     }
 }
 
