@@ -3,6 +3,7 @@
 //! what it depends on, so a second execution redoes only what changed.
 
 pub mod ensemble;
+pub mod execute;
 pub mod ensemble_figures;
 pub mod figure;
 pub mod figures;
