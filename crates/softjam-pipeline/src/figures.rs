@@ -4,7 +4,9 @@
 use crate::figure::chart::{lines, Axes};
 use crate::figure::contour::segments;
 use crate::figure::maps::{arrows, discs, Window};
-use crate::figure::{columns, plot_err, read, read_some, save, thin, Area, FigureError, Series2};
+use crate::figure::{
+    columns, fit_exponent, plot_err, read, read_some, save, thin, Area, FigureError, Series2,
+};
 use crate::plan::FigureItem;
 use plotters::prelude::*;
 use softjam_analysis::colour::{by_flag, by_log_speed, sequential};
@@ -123,21 +125,17 @@ fn decay(stem: &Path, runs: &[(String, PathBuf)]) -> Result<(), FigureError> {
     let mut v = Vec::new();
     let mut e = Vec::new();
     for (label, dir) in runs {
-        let fits = read(&dir.join("decay_fits.parquet"), &["alpha"]).ok();
-        let alpha = |k: usize| {
-            fits.as_ref()
-                .and_then(|f| f[0].get(k).copied())
-                .filter(|x| x.is_finite())
-        };
-        let name = |k: usize| match alpha(k) {
-            Some(a) => format!("{label} (α = {a:.3})"),
-            None => label.clone(),
+        let name = |quantity: &str| {
+            match fit_exponent(&dir.join("decay_fits.parquet"), "alpha", quantity) {
+                Some(a) => format!("{label} (α = {a:.3})"),
+                None => label.clone(),
+            }
         };
         for (_, s) in columns(&dir.join("decay.parquet"), "t", "v_rms", None)? {
-            v.push((name(0), thin(&s, 40.0)));
+            v.push((name("v_rms"), thin(&s, 40.0)));
         }
         for (_, s) in columns(&dir.join("decay.parquet"), "t", "minus_dV_dt", None)? {
-            e.push((name(1), thin(&s, 40.0)));
+            e.push((name("minus_dV_dt"), thin(&s, 40.0)));
         }
     }
     save(stem, PAIR, |a| {

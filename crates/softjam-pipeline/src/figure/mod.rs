@@ -6,7 +6,7 @@ pub mod contour;
 pub mod maps;
 pub mod table;
 
-pub use table::{columns, read, read_some, thin, Series2};
+pub use table::{columns, fit_exponent, read, read_some, thin, Series2};
 
 use plotters::coord::Shift;
 use plotters::prelude::*;

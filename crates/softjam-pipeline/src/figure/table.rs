@@ -58,6 +58,22 @@ pub fn read(path: &Path, names: &[&str]) -> Result<Vec<Vec<f64>>, FigureError> {
     read_some(path, names, &[])
 }
 
+/// The exponent a fits table (`decay_fits`, `l_star_fit`) gives for `quantity`, looked up by
+/// name (a fit that was skipped has no row, so row positions cannot be trusted); None when
+/// the table, the row or a finite value is missing.
+pub fn fit_exponent(path: &Path, column: &str, quantity: &str) -> Option<f64> {
+    let f = std::fs::File::open(path).ok()?;
+    let df = ParquetReader::new(f).finish().ok()?;
+    let names = df.column("quantity").ok()?.str().ok()?.clone();
+    let values = df.column(column).ok()?.f64().ok()?.clone();
+    names
+        .into_iter()
+        .zip(values.into_iter())
+        .find(|(n, _)| *n == Some(quantity))
+        .and_then(|(_, v)| v)
+        .filter(|x| x.is_finite())
+}
+
 /// The box side L a table's metadata records (`box_side`, written by `softjam-analyze`), if it
 /// has one.
 pub fn box_side(path: &Path) -> Result<Option<f64>, FigureError> {
@@ -112,4 +128,29 @@ pub fn read_some(
         out.push(if present { column(n)? } else { Vec::new() });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fit_exponents_are_found_by_quantity_not_by_row() {
+        let dir = std::env::temp_dir().join(format!("softjam-fits-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let p = dir.join("decay_fits.parquet");
+        // The v_rms fit was skipped: its row is missing, so −dV/dt's is the first row.
+        let mut df = DataFrame::new_infer_height(vec![
+            Column::new("quantity".into(), vec!["minus_dV_dt".to_string()]),
+            Column::new("alpha".into(), vec![1.85]),
+        ])
+        .expect("frame");
+        ParquetWriter::new(std::fs::File::create(&p).expect("create"))
+            .finish(&mut df)
+            .expect("write");
+        assert_eq!(fit_exponent(&p, "alpha", "v_rms"), None);
+        assert_eq!(fit_exponent(&p, "alpha", "minus_dV_dt"), Some(1.85));
+        assert_eq!(fit_exponent(&dir.join("absent.parquet"), "alpha", "v_rms"), None);
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

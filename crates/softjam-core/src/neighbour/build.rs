@@ -1,0 +1,318 @@
+//! Building the Verlet list: per chunk of particles (in cell order) the close candidates of
+//! the forward cells, then the rows, the tiles and the build positions.
+
+use super::{Grid, NeighbourError, VerletList, CHUNK, GENERATIONS};
+use crate::tiles::Tiles;
+use std::sync::OnceLock;
+use crate::{PeriodicBox, Vector};
+use rayon::prelude::*;
+
+impl<const D: usize> VerletList<D> {
+    /// Builds the list of pairs with r < R_i + R_j + skin.
+    pub fn build(
+        &mut self,
+        pos: &[Vector<D>],
+        radii: &[f64],
+        bx: &PeriodicBox<D>,
+    ) -> Result<(), NeighbourError> {
+        let skin = self.skin;
+        let cutoff = Self::contact_cutoff(radii, skin);
+        self.build_cut(pos, bx, cutoff, &RadiiCut { radii, skin })
+    }
+
+    /// Builds the list of pairs with r² < `cut2(i, j)`, where no pair cutoff exceeds `cutoff`.
+    pub fn build_with<F>(
+        &mut self,
+        pos: &[Vector<D>],
+        bx: &PeriodicBox<D>,
+        cutoff: f64,
+        cut2: F,
+    ) -> Result<(), NeighbourError>
+    where
+        F: Fn(usize, usize) -> f64 + Sync,
+    {
+        self.build_cut(pos, bx, cutoff, &FnCut(cut2))
+    }
+
+    fn build_cut<C: PairCut>(
+        &mut self,
+        pos: &[Vector<D>],
+        bx: &PeriodicBox<D>,
+        cutoff: f64,
+        cut: &C,
+    ) -> Result<(), NeighbourError> {
+        let cut2 = |i: usize, j: usize| cut.cut2(i, j);
+        Self::check_box(bx, cutoff)?;
+        let n = pos.len();
+        assert!(n < u32::MAX as usize, "fewer than 2^32 particles");
+        let grid = Grid::new(bx, cutoff);
+        let close = |i: usize, j: usize| {
+            let d = bx.delta(&pos[i], &pos[j]);
+            crate::dot(&d, &d) < cut2(i, j)
+        };
+        let chunks = n.div_ceil(CHUNK);
+        // Half rows (j > i), built per chunk of particles in parallel, concatenated in order.
+        let (rows, tiles): (Vec<ChunkRows>, Tiles) = if grid.nc < 3 {
+            let rows = (0..chunks)
+                .into_par_iter()
+                .map(|c| {
+                    let mut counts = Vec::with_capacity(CHUNK);
+                    let mut list = Vec::new();
+                    for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                        let before = list.len();
+                        list.extend((i + 1..n).filter(|&j| close(i, j)).map(|j| j as u32));
+                        counts.push((list.len() - before) as u32);
+                    }
+                    (counts, list)
+                })
+                .collect();
+            (rows, Tiles::single(n))
+        } else {
+            let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
+            // In cell order already (the simulator re-sorts at every build): the items of a
+            // cell are the particles start..end themselves, and no sort is needed.
+            let sorted = keys.par_windows(2).all(|w| w[0] <= w[1]);
+            let (cell_start, items) = if sorted {
+                (grid.cell_starts(&keys), Vec::new())
+            } else {
+                grid.counting_sort(&keys)
+            };
+            // Where each particle sits in its cell's item list: pairs inside a cell go to the
+            // earlier item, pairs with a forward cell to the particle of this cell.
+            let mut slot = Vec::new();
+            if !sorted {
+                slot = vec![0u32; n];
+                for (k, &i) in items.iter().enumerate() {
+                    slot[i as usize] = k as u32;
+                }
+            }
+            // Tiles need the holders in cell order; otherwise one tile, worked through serially.
+            let tiles = if sorted {
+                Tiles::for_cells::<D>(grid.nc, &cell_start)
+            } else {
+                Tiles::single(n)
+            };
+            let (items, slot, cell_start, keys) = (&items, &slot, &cell_start, &keys);
+            let rows = (0..chunks)
+                .into_par_iter()
+                .map(|c| {
+                    let mut counts = Vec::with_capacity(CHUNK);
+                    // Rows written in place behind a cursor: the list is kept longer than its
+                    // content (zeros), so no copy and no fill per particle.
+                    let mut list = vec![0u32; CHUNK * 4];
+                    let mut w = 0;
+                    let mut st = [(0usize, false); 13];
+                    let mut fwd: Vec<(std::ops::Range<usize>, bool)> = Vec::with_capacity(13);
+                    let mut fwd_cell = usize::MAX;
+                    let mut fwd_total = 0;
+                    for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                        let cell = keys[i] as usize;
+                        let me = if sorted { i } else { slot[i] as usize };
+                        // The candidates as runs of item positions, in stencil order; cells
+                        // that follow each other in memory (the next cell in x, a row of three)
+                        // make one run. The forward runs are the same for every particle of a
+                        // cell, so they are worked out once per cell. A run that does not cross
+                        // the box edge needs no minimum image: with cells at least as wide as
+                        // the cutoff and at least three a side, a pair of neighbouring cells
+                        // closer than the cutoff through the edge would be more than two cells
+                        // apart inside the box, so the plain difference is the minimum image
+                        // whenever the pair can be close.
+                        if cell != fwd_cell {
+                            fwd_cell = cell;
+                            fwd.clear();
+                            let mut add =
+                                |r: std::ops::Range<usize>, wraps: bool| match fwd.last_mut() {
+                                    Some((last, w)) if last.end == r.start => {
+                                        last.end = r.end;
+                                        *w |= wraps;
+                                    }
+                                    _ => fwd.push((r, wraps)),
+                                };
+                            let cc = grid.coords(&pos[i]);
+                            if grid.inside(&cc) {
+                                // Away from the edges: the forward cells as a few runs of
+                                // consecutive cells, two loads each.
+                                for &(a, b) in &grid.forward_runs {
+                                    add(
+                                        cell_start[cell + a] as usize
+                                            ..cell_start[cell + b] as usize,
+                                        false,
+                                    );
+                                }
+                            } else {
+                                let m = grid.forward_stencil(&cc, &mut st);
+                                for &(cell, wraps) in &st[..m] {
+                                    add(
+                                        cell_start[cell] as usize..cell_start[cell + 1] as usize,
+                                        wraps,
+                                    );
+                                }
+                            }
+                            fwd_total = fwd.iter().map(|r| r.0.len()).sum();
+                        }
+                        // Every candidate is written and the cursor advances only for a close
+                        // one: no branch on the outcome of each distance test.
+                        let own = me + 1..cell_start[cell + 1] as usize;
+                        let total = own.len() + fwd_total;
+                        if w + total > list.len() {
+                            list.resize(2 * list.len() + total, 0);
+                        }
+                        let out = &mut list[w..];
+                        let mut k = 0;
+                        if sorted {
+                            // The rest of i's cell, and with it the next cell when that is the
+                            // first forward run (the neighbour in x, most often): one run.
+                            let (end, skip, wraps) = match fwd.first() {
+                                Some((r, wraps)) if r.start == own.end => (r.end, 1, *wraps),
+                                _ => (own.end, 0, false),
+                            };
+                            let scan =
+                                |run: std::ops::Range<usize>, wraps: bool, out: &mut [u32]| {
+                                    if wraps {
+                                        scan_run::<D, C, true>(bx, pos, cut, i, run, out)
+                                    } else {
+                                        scan_run::<D, C, false>(bx, pos, cut, i, run, out)
+                                    }
+                                };
+                            k += scan(own.start..end, wraps, out);
+                            for (r, wraps) in &fwd[skip..] {
+                                k += scan(r.clone(), *wraps, &mut out[k..]);
+                            }
+                        } else {
+                            for r in std::iter::once(own).chain(fwd.iter().map(|r| r.0.clone())) {
+                                for q in r {
+                                    let j = items[q];
+                                    out[k] = j;
+                                    k += usize::from(close(i, j as usize));
+                                }
+                            }
+                        }
+                        w += k;
+                        counts.push(k as u32);
+                    }
+                    list.truncate(w);
+                    (counts, list)
+                })
+                .collect();
+            (rows, tiles)
+        };
+        crate::reset_exact(&mut self.hstart, n + 1);
+        self.hstart.push(0);
+        let mut acc = 0u32;
+        for (counts, _) in &rows {
+            for &c in counts {
+                acc += c;
+                self.hstart.push(acc);
+            }
+        }
+        let total = acc as usize;
+        crate::fill_exact(&mut self.half, total, 0);
+        crate::fill_exact(&mut self.half_first, total, 0);
+        // Each chunk's rows copied into its own part of the flat arrays, in parallel.
+        let half_parts = crate::split_lengths(&mut self.half, rows.iter().map(|r| r.1.len()));
+        let first_parts =
+            crate::split_lengths(&mut self.half_first, rows.iter().map(|r| r.1.len()));
+        let hstart = &self.hstart;
+        half_parts
+            .into_par_iter()
+            .zip(first_parts)
+            .zip(&rows)
+            .enumerate()
+            .for_each(|(c, ((hp, fp), (counts, list)))| {
+                hp.copy_from_slice(list);
+                let mut k = 0;
+                for (i, &len) in (c * CHUNK..).zip(counts) {
+                    fp[k..k + len as usize].fill(i as u32);
+                    k += len as usize;
+                }
+                debug_assert_eq!(
+                    hstart[c * CHUNK + counts.len()] - hstart[c * CHUNK],
+                    k as u32
+                );
+            });
+        drop(rows);
+        self.tiles = tiles;
+        self.incoming = OnceLock::new();
+        crate::reset_exact(&mut self.x_build, n);
+        self.x_build.par_extend(pos.par_iter().copied());
+        self.builds += 1;
+        self.generation = GENERATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        Ok(())
+    }
+}
+
+/// One chunk's half rows: the row lengths and the rows one after the other.
+type ChunkRows = (Vec<u32>, Vec<u32>);
+
+/// The squared cutoff of each pair.
+trait PairCut: Sync {
+    fn cut2(&self, i: usize, j: usize) -> f64;
+
+    /// cut2(i, j) for the j of a run, in order.
+    fn cut2_run(&self, i: usize, run: std::ops::Range<usize>) -> impl Iterator<Item = f64> + '_ {
+        run.map(move |j| self.cut2(i, j))
+    }
+}
+
+/// (R_i + R_j + skin)², the simulator's list.
+struct RadiiCut<'a> {
+    radii: &'a [f64],
+    skin: f64,
+}
+
+impl PairCut for RadiiCut<'_> {
+    #[inline(always)]
+    fn cut2(&self, i: usize, j: usize) -> f64 {
+        let c = self.radii[i] + self.radii[j] + self.skin;
+        c * c
+    }
+
+    /// The radii of the run read in step with the positions, R_i once.
+    #[inline(always)]
+    fn cut2_run(&self, i: usize, run: std::ops::Range<usize>) -> impl Iterator<Item = f64> + '_ {
+        let (ri, skin) = (self.radii[i], self.skin);
+        self.radii[run].iter().map(move |&rj| {
+            let c = ri + rj + skin;
+            c * c
+        })
+    }
+}
+
+struct FnCut<F>(F);
+
+impl<F: Fn(usize, usize) -> f64 + Sync> PairCut for FnCut<F> {
+    #[inline(always)]
+    fn cut2(&self, i: usize, j: usize) -> f64 {
+        (self.0)(i, j)
+    }
+}
+
+/// Writes every j of `run` (particles in cell order) to `out` and keeps the close ones at the
+/// front; returns how many. Not inlined: as a function of its own its slices are known not to
+/// overlap `out`, so they stay in registers instead of being reloaded per candidate. Without
+/// `WRAP` the plain difference is taken (a run that does not cross the box edge).
+#[inline(never)]
+fn scan_run<const D: usize, C: PairCut, const WRAP: bool>(
+    bx: &PeriodicBox<D>,
+    pos: &[Vector<D>],
+    cut: &C,
+    i: usize,
+    run: std::ops::Range<usize>,
+    out: &mut [u32],
+) -> usize {
+    let xi = pos[i];
+    let mut k = 0;
+    let out = &mut out[..run.len()];
+    let cuts = cut.cut2_run(i, run.clone());
+    for ((j, xj), c2) in (run.start..).zip(&pos[run]).zip(cuts) {
+        let mut r2 = 0.0;
+        for a in 0..D {
+            let d = xi[a] - xj[a];
+            let d = if WRAP { bx.image1(d) } else { d };
+            r2 += d * d;
+        }
+        out[k] = j as u32;
+        k += usize::from(r2 < c2);
+    }
+    k
+}
