@@ -64,14 +64,16 @@ pub fn read(path: &Path, names: &[&str]) -> Result<Vec<Vec<f64>>, FigureError> {
 pub fn fit_exponent(path: &Path, column: &str, quantity: &str) -> Option<f64> {
     let f = std::fs::File::open(path).ok()?;
     let df = ParquetReader::new(f).finish().ok()?;
-    let names = df.column("quantity").ok()?.str().ok()?.clone();
-    let values = df.column(column).ok()?.f64().ok()?.clone();
-    names
-        .into_iter()
-        .zip(values.into_iter())
+    let names = df.column("quantity").ok()?.str().ok()?;
+    let values = df.column(column).ok()?.f64().ok()?;
+    // A binding of its own: the iterators borrow `df`, which must outlive them.
+    let found = names
+        .iter()
+        .zip(values.iter())
         .find(|(n, _)| *n == Some(quantity))
         .and_then(|(_, v)| v)
-        .filter(|x| x.is_finite())
+        .filter(|x| x.is_finite());
+    found
 }
 
 /// The box side L a table's metadata records (`box_side`, written by `softjam-analyze`), if it
