@@ -45,6 +45,12 @@ def rec2(work) -> Path:
 
 
 @pytest.fixture(scope="session")
+def rec32(work) -> Path:
+    """Velocities stored as f32 (the Python side widens them to float64)."""
+    return simulate(work, "d2f32", extra='[record]\nvelocities = "f32"\n')
+
+
+@pytest.fixture(scope="session")
 def rec3(work) -> Path:
     return simulate(work, "d3", dim=3)
 

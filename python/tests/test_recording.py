@@ -24,7 +24,7 @@ def independent(path):
     return out
 
 
-@pytest.mark.parametrize("which", ["rec2", "rec3"])
+@pytest.mark.parametrize("which", ["rec2", "rec3", "rec32"])
 def test_every_topic_matches_the_generic_reader(which, request):
     path = request.getfixturevalue(which)
     ref = independent(path)
@@ -53,7 +53,9 @@ def test_every_topic_matches_the_generic_reader(which, request):
         np.testing.assert_array_equal(f.positions, np.asarray(m.positions).reshape(-1, d))
         np.testing.assert_array_equal(f.images, np.asarray(m.images).reshape(-1, d))
         v = m.velocities if len(m.velocities) else m.velocities_f32
+        assert (len(m.velocities_f32) > 0) == (which == "rec32")
         np.testing.assert_array_equal(f.velocities, np.asarray(v).reshape(-1, d))
+        assert f.velocities.dtype == np.float64
         assert f.positions.shape == (h.n, d) and f.ids[-1] == h.n - 1
     # frame(t) picks the nearest recorded frame.
     mid = ref["/frames"][len(frames) // 2]

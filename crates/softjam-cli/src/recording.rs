@@ -4,7 +4,7 @@
 use anyhow::{bail, Context, Result};
 use softjam_record::{topics, Compression, RecordOptions, Recorder, Replay, ReplayError};
 use softjam_schema::wire;
-use softjam_sim::{Plan, RunConfig, Schedule};
+use softjam_sim::{ChunkCompression, Plan, RunConfig, Schedule, VelocityPrecision};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -52,7 +52,7 @@ pub fn run_header(plan: &Plan, box_side: f64, radii: &[f64], frames: &Schedule) 
             checkpoint_every_steps: c.record.checkpoint_every_steps,
         }),
         position_convention: "wrapped_with_images".into(),
-        velocity_precision: c.record.velocities.clone(),
+        velocity_precision: c.record.velocities.name().into(),
         log_time_convention: "log_time = round(t * 1e9) ns: simulated time shows as seconds".into(),
         tracer_ids: softjam_sim::system::choose_tracers(
             radii.len(),
@@ -66,14 +66,14 @@ pub fn run_header(plan: &Plan, box_side: f64, radii: &[f64], frames: &Schedule) 
 
 pub fn record_options(c: &RunConfig) -> Result<RecordOptions> {
     Ok(RecordOptions {
-        compression: c
-            .record
-            .compression
-            .parse::<Compression>()
-            .map_err(anyhow::Error::msg)?,
+        compression: match c.record.compression {
+            ChunkCompression::Zstd => Compression::Zstd,
+            ChunkCompression::Lz4 => Compression::Lz4,
+            ChunkCompression::None => Compression::None,
+        },
         chunk_size: c.record.chunk_size,
         flush_every: Duration::from_secs_f64(c.record.flush_seconds),
-        f32_velocities: c.record.velocities == "f32",
+        f32_velocities: c.record.velocities == VelocityPrecision::F32,
         energies: c.record.energies,
         point_cloud: c.record.point_cloud,
         frames_in_flight: 2,
@@ -234,7 +234,7 @@ pub fn estimate_bytes(plan: &Plan, n: usize, frames: usize) -> (u64, u64) {
     let c = &plan.config;
     let d = plan.dim as u64;
     let n = n as u64;
-    let vel = if c.record.velocities == "f32" { 4 } else { 8 };
+    let vel = c.record.velocities.bytes();
     // positions f64, images as zig-zag varints (1 byte while |image| < 64), velocities.
     let frame = n * d * (8 + 1 + vel) + 64;
     let steps = match plan.time_step {

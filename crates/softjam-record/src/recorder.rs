@@ -263,8 +263,8 @@ impl<const D: usize> Recorder<D> {
         self.send(Job::Checkpoint(Box::new(c.clone())))
     }
 
-    pub fn tracers(&self, s: wire::TracerSample) -> Result<(), RecordError> {
-        self.send(Job::Tracers(s))
+    pub fn tracers(&self, s: &TracerSample<D>) -> Result<(), RecordError> {
+        self.send(Job::Tracers(convert::tracers_to_wire(s)))
     }
 
     /// Copies an encoded message from another recording.
@@ -314,7 +314,7 @@ impl<const D: usize> Observer<D> for Recorder<D> {
         Ok(Recorder::checkpoint(self, c)?)
     }
     fn tracers(&mut self, s: &TracerSample<D>) -> Result<(), ObserverError> {
-        Ok(Recorder::tracers(self, convert::tracers_to_wire(s))?)
+        Ok(Recorder::tracers(self, s)?)
     }
 }
 

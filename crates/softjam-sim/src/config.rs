@@ -309,12 +309,49 @@ impl TracerConfig {
     }
 }
 
+/// `record.compression`: how chunks are compressed.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ChunkCompression {
+    #[default]
+    Zstd,
+    Lz4,
+    None,
+}
+
+/// `record.velocities`: the precision of the velocities in frames.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VelocityPrecision {
+    #[default]
+    F64,
+    F32,
+}
+
+impl VelocityPrecision {
+    /// As written in recording headers (`velocity_precision`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::F64 => "f64",
+            Self::F32 => "f32",
+        }
+    }
+
+    /// Bytes per stored component.
+    pub fn bytes(self) -> u64 {
+        match self {
+            Self::F64 => 8,
+            Self::F32 => 4,
+        }
+    }
+}
+
 /// `[record]`: how the recording is written.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RecordConfig {
     /// Chunk compression: `zstd`, `lz4` or `none`.
-    pub compression: String,
+    pub compression: ChunkCompression,
     /// Uncompressed bytes per chunk.
     pub chunk_size: u64,
     /// A chunk is closed (and so safe on disk) at least this often, in seconds of wall time.
@@ -322,7 +359,7 @@ pub struct RecordConfig {
     /// Diagnostics every this many steps (and on the last one).
     pub diagnostics_every: u64,
     /// Velocities in frames as `f64` or `f32`.
-    pub velocities: String,
+    pub velocities: VelocityPrecision,
     /// A checkpoint every this many steps (0: only when interrupted).
     pub checkpoint_every_steps: u64,
     /// A checkpoint at least this often in seconds of wall time (0: none by time), so that a
@@ -338,11 +375,11 @@ pub struct RecordConfig {
 impl Default for RecordConfig {
     fn default() -> Self {
         Self {
-            compression: "zstd".into(),
+            compression: ChunkCompression::Zstd,
             chunk_size: 4 << 20,
             flush_seconds: 2.0,
             diagnostics_every: 1,
-            velocities: "f64".into(),
+            velocities: VelocityPrecision::F64,
             checkpoint_every_steps: 10_000,
             checkpoint_every_seconds: 300.0,
             energies: false,
@@ -727,20 +764,6 @@ impl RunConfig {
             }
         }
         let r = &self.record;
-        if !matches!(r.compression.as_str(), "zstd" | "lz4" | "none") {
-            return Err(invalid(
-                "record.compression",
-                &r.compression,
-                "one of `zstd`, `lz4`, `none`",
-            ));
-        }
-        if !matches!(r.velocities.as_str(), "f64" | "f32") {
-            return Err(invalid(
-                "record.velocities",
-                &r.velocities,
-                "`f64` or `f32`",
-            ));
-        }
         if r.chunk_size < 1024 || r.chunk_size > 1 << 31 {
             return Err(invalid(
                 "record.chunk_size",
@@ -823,6 +846,22 @@ mod tests {
         let e = c.to_toml().expect_err("not UTF-8");
         assert!(matches!(e, ConfigError::Unwritable(_)), "{e}");
         assert!(c.validate().is_err());
+    }
+
+    #[test]
+    fn record_formats_are_typed_and_written_as_before() {
+        let c = RunConfig::from_toml("version = 1\n[record]\ncompression = \"lz4\"\nvelocities = \"f32\"\n")
+            .expect("parses");
+        assert_eq!(c.record.compression, ChunkCompression::Lz4);
+        assert_eq!(c.record.velocities, VelocityPrecision::F32);
+        // The same text as when these were strings, so headers and run keys are unchanged.
+        let text = c.to_toml().expect("writable");
+        assert!(text.contains("compression = \"lz4\""), "{text}");
+        assert!(text.contains("velocities = \"f32\""), "{text}");
+        let e = RunConfig::from_toml("version = 1\n[record]\ncompression = \"gzip\"\n")
+            .expect_err("unknown compression")
+            .to_string();
+        assert!(e.contains("compression") && e.contains("`zstd`, `lz4`"), "{e}");
     }
 
     #[test]
