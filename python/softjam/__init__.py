@@ -20,7 +20,7 @@ import polars as pl
 from . import _softjam
 from ._softjam import SoftjamError, __version__
 
-__all__ = ["open", "Recording", "Frame", "SoftjamError", "analyze", "__version__"]
+__all__ = ["open", "run", "Recording", "Frame", "SoftjamError", "analyze", "__version__"]
 
 
 @dataclass(frozen=True)
@@ -124,6 +124,21 @@ def open(path: "str | Any", *, allow_truncated: bool = False) -> Recording:  # n
     `allow_truncated=True`; then its readable part (up to the last complete chunk) is read,
     and the analyses' tables say so in their metadata."""
     return Recording(_softjam.open(str(path), allow_truncated))
+
+
+def run(config: "Dict[str, Any] | str | Any", out: "str | Any", *, threads: "int | None" = None) -> Dict[str, Any]:
+    """Runs a simulation and records it to `out` (an MCAP file, as `softjam-sim run --out`).
+
+    `config` is a dict of run-file keys (nested dicts for sections, e.g.
+    `{"n": 4096, "t_end": 100.0, "frames": {"per_decade": 4}}`; every key not given takes its
+    default, see docs/conventions.md) or the path of a run file. Bad values raise SoftjamError
+    naming the key and its allowed range. The run does not hold the GIL; Ctrl-C stops it
+    cleanly (the recording is finished, with a checkpoint, and `softjam-sim resume` continues
+    it bit for bit) and then raises KeyboardInterrupt. Returns a summary: steps, t, reason,
+    wall_s, evaluations, threads, particle_steps_per_s."""
+    if not isinstance(config, dict):
+        config = str(config)
+    return _softjam.run(config, str(out), threads=threads)
 
 
 from . import analyze  # noqa: E402  (needs Recording above)

@@ -5,6 +5,7 @@
 mod analyze;
 mod arrow;
 mod recording;
+mod run;
 
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
@@ -30,6 +31,7 @@ fn _softjam(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<recording::Frames>()?;
     m.add_class::<arrow::ArrowStream>()?;
     m.add_function(wrap_pyfunction!(recording::open, m)?)?;
+    m.add_function(wrap_pyfunction!(run::run, m)?)?;
     for f in [
         wrap_pyfunction!(analyze::decay, m)?,
         wrap_pyfunction!(analyze::speeds, m)?,

@@ -26,3 +26,4 @@ def test_python_docs_run(rec2, tmp_path):
         os.chdir(cwd)
     assert scope["tables"]["decay_fits"].height == 2
     assert scope["f"].positions.shape == (2048, 2)
+    assert scope["summary"]["reason"] == "ReachedEnd"

@@ -2,85 +2,23 @@
 //! size estimate of `--dry-run`.
 
 use anyhow::{bail, Context, Result};
-use softjam_record::{topics, Compression, RecordOptions, Recorder, Replay, ReplayError};
+use softjam_record::{topics, RecordOptions, Recorder, Replay, ReplayError};
 use softjam_schema::wire;
-use softjam_sim::{ChunkCompression, Plan, RunConfig, Schedule, VelocityPrecision};
+use softjam_sim::{Plan, RunConfig, Schedule};
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
-pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+pub use softjam_run::VERSION;
 pub const GIT_COMMIT: &str = env!("SOFTJAM_GIT_COMMIT");
 
-/// The header of a recording of this plan.
+/// The header of a recording of this plan, naming this build's commit.
 pub fn run_header(plan: &Plan, box_side: f64, radii: &[f64], frames: &Schedule) -> wire::RunHeader {
-    let c = &plan.config;
-    wire::RunHeader {
-        format_version: softjam_schema::FORMAT_VERSION,
-        softjam_version: VERSION.into(),
-        git_commit: GIT_COMMIT.into(),
-        config_toml: plan.config_toml.clone(),
-        seed: c.seed,
-        dim: plan.dim as u32,
-        n: radii.len() as u64,
-        box_side,
-        phi: softjam_core::geometry::packing_fraction(plan.dim, radii, box_side),
-        radii: radii.to_vec(),
-        units: Some(wire::Units {
-            length: "small-particle radius R_s = 1".into(),
-            time: "drag / modulus, zeta = G = 1".into(),
-            energy: "pair energy (1 - r/D)^2, V per particle".into(),
-        }),
-        schedule: Some(wire::RecordingSchedule {
-            frame_times: frames.times().to_vec(),
-            diagnostics_every: c.record.diagnostics_every,
-            tracers_every: if c.record.tracers.count > 0 {
-                c.record.tracers.every
-            } else {
-                0
-            },
-            tracer_windows: c
-                .record
-                .tracers
-                .windows
-                .iter()
-                .map(|w| wire::Window {
-                    t_start: w[0],
-                    t_end: w[1],
-                    every: c.record.tracers.every as f64,
-                })
-                .collect(),
-            checkpoint_every_steps: c.record.checkpoint_every_steps,
-        }),
-        position_convention: "wrapped_with_images".into(),
-        velocity_precision: c.record.velocities.name().into(),
-        log_time_convention: "log_time = round(t * 1e9) ns: simulated time shows as seconds".into(),
-        tracer_ids: softjam_sim::system::choose_tracers(
-            radii.len(),
-            c.record.tracers.count as usize,
-            c.record.tracers.seed,
-        ),
-        t_start: 0.0,
-        step_start: 0,
-    }
+    softjam_run::run_header(plan, box_side, radii, frames, GIT_COMMIT)
 }
 
 pub fn record_options(c: &RunConfig) -> Result<RecordOptions> {
-    Ok(RecordOptions {
-        compression: match c.record.compression {
-            ChunkCompression::Zstd => Compression::Zstd,
-            ChunkCompression::Lz4 => Compression::Lz4,
-            ChunkCompression::None => Compression::None,
-        },
-        chunk_size: c.record.chunk_size,
-        flush_every: Duration::from_secs_f64(c.record.flush_seconds),
-        f32_velocities: c.record.velocities == VelocityPrecision::F32,
-        energies: c.record.energies,
-        point_cloud: c.record.point_cloud,
-        frames_in_flight: 2,
-    })
+    Ok(softjam_run::record_options(c))
 }
 
-/// The plan a recording was made with (its header holds the fully resolved configuration).
 pub fn plan_of(r: &Replay) -> Result<Plan> {
     let c = RunConfig::from_toml(&r.header().config_toml)
         .with_context(|| format!("the configuration in {}", r.path().display()))?;

@@ -10,13 +10,12 @@ use softjam_sim::init::{configuration, initial_system};
 use softjam_sim::run::Start;
 use softjam_sim::{
     Diagnostics, ErrorNorm, InitKind, IntegratorKind, Observer, ObserverError, Plan, RunConfig,
-    RunSummary, Schedule, System,
+    Schedule, System,
 };
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
-use std::time::Instant;
 
 /// Command-line overrides of the run file; each replaces the key of the same name.
 #[derive(Args, Debug, Clone, Default)]
@@ -143,18 +142,7 @@ impl Overrides {
     }
 }
 
-/// Frame times: log-spaced per `[frames]` plus the listed times, within (0, t_end].
-pub fn frame_schedule(plan: &Plan) -> Schedule {
-    let f = &plan.config.frames;
-    let mut times = Schedule::log_spaced(f.t_min, plan.config.t_end, f.per_decade);
-    times.extend(&f.times);
-    for w in &f.windows {
-        // Multiples of `every` from the start, computed from the index so they do not drift.
-        let k = ((w.end - w.start) / w.every + 1e-9).floor() as u64;
-        times.extend((0..=k).map(|i| w.start + i as f64 * w.every));
-    }
-    Schedule::new(times)
-}
+pub use softjam_run::{frame_schedule, Outcome};
 
 /// Writes the diagnostics as CSV (the stand-in until the MCAP recorder exists).
 pub struct CsvDiagnostics<W: Write> {
@@ -195,25 +183,6 @@ impl<const D: usize, W: Write> Observer<D> for CsvDiagnostics<W> {
             format!("{:e}", d.rho),
         ])?;
         Ok(())
-    }
-}
-
-pub struct Outcome {
-    pub summary: RunSummary,
-    pub n: usize,
-    pub wall_s: f64,
-    /// Steps taken in this process (a resumed run counts from its checkpoint).
-    pub steps_run: u64,
-    /// Force evaluations in this process (one per Euler step; s per s-stage RKC step, and
-    /// those of rejected attempts).
-    pub evaluations: u64,
-    /// Worker threads the run had.
-    pub threads: usize,
-}
-
-impl Outcome {
-    pub fn particle_steps_per_s(&self) -> f64 {
-        self.n as f64 * self.steps_run as f64 / self.wall_s
     }
 }
 
@@ -292,7 +261,7 @@ fn drive<const D: usize>(
     plan: &Plan,
     sys: &mut System<D>,
     schedule: &Schedule,
-    mut recorder: Option<Recorder<D>>,
+    recorder: Option<Recorder<D>>,
     mut mirror: Option<Mirror<D>>,
     csv_path: Option<&Path>,
     quiet: bool,
@@ -308,46 +277,29 @@ fn drive<const D: usize>(
         }
         None => None,
     };
-    let t0 = Instant::now();
-    let evaluations0 = sys.evaluations();
-    let summary = {
-        let mut obs: Vec<&mut dyn Observer<D>> = Vec::new();
-        if let Some(r) = recorder.as_mut() {
-            obs.push(r);
-        }
+    let outcome = {
+        let mut extra: Vec<&mut dyn Observer<D>> = Vec::new();
         if let Some(c) = csv.as_mut() {
-            obs.push(c);
+            extra.push(c);
         }
         if let Some(m) = mirror.as_mut() {
-            obs.push(m);
+            extra.push(m);
         }
-        obs.push(&mut progress);
-        softjam_sim::run(plan, sys, schedule, &mut obs, &stop, start)
+        extra.push(&mut progress);
+        softjam_run::drive(plan, sys, schedule, recorder, &mut extra, &stop, start)
     };
-    let wall_s = t0.elapsed().as_secs_f64();
     progress.finish();
     // Close the outputs even when the run failed, then report the first error.
-    let rec = recorder.map(|r| r.finish());
     let csv_done = csv.map(|c| c.finish());
     let mirror_done = mirror.map(|m| m.finish());
-    let summary = summary?;
-    if let Some(r) = rec {
-        r.context("the recording could not be finished")?;
-    }
+    let outcome = outcome?;
     if let Some(c) = csv_done {
         c.context("cannot finish the diagnostics file")?;
     }
     if let Some(m) = mirror_done {
         m.context("the Rerun mirror could not be finished")?;
     }
-    Ok(Outcome {
-        summary,
-        n: sys.len(),
-        wall_s,
-        steps_run: summary.steps - start.step,
-        evaluations: sys.evaluations() - evaluations0,
-        threads: rayon::current_num_threads(),
-    })
+    Ok(outcome)
 }
 
 /// `softjam-sim resume`: continues a recording from its last checkpoint, bit for bit as if it

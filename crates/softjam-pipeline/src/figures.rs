@@ -436,7 +436,8 @@ fn intermittency(stem: &Path, sig: &Path, hist: &Path, label: &str) -> Result<()
     let mut ids: Vec<f64> = c[1].clone();
     ids.sort_by(f64::total_cmp);
     ids.dedup();
-    let shown: Vec<f64> = ids.into_iter().take(3).collect();
+    // Four particles, as in the letter's Fig. 5a,b.
+    let shown: Vec<f64> = ids.into_iter().take(4).collect();
     let mut d2 = Vec::new();
     let mut rate = Vec::new();
     for id in &shown {
@@ -482,6 +483,26 @@ fn intermittency(stem: &Path, sig: &Path, hist: &Path, label: &str) -> Result<()
     })
 }
 
+/// The first and last index of `m` (counts per bin) between which all but 0.05 % of the total
+/// lies on either side; at least two bins.
+fn bulk(m: &[f64]) -> (usize, usize) {
+    let total: f64 = m.iter().sum();
+    let cut = 5e-4 * total;
+    let mut lo = 0;
+    let mut acc = 0.0;
+    while lo + 1 < m.len() && acc + m[lo] <= cut {
+        acc += m[lo];
+        lo += 1;
+    }
+    let mut hi = m.len() - 1;
+    acc = 0.0;
+    while hi > lo + 1 && acc + m[hi] <= cut {
+        acc += m[hi];
+        hi -= 1;
+    }
+    (lo, hi.max((lo + 1).min(m.len() - 1)))
+}
+
 fn contours(area: &Area, h: &[Vec<f64>]) -> Result<(), FigureError> {
     let (xs, ys, n) = (&h[0], &h[1], &h[2]);
     let grid = |v: &[f64]| {
@@ -515,6 +536,14 @@ fn contours(area: &Area, h: &[Vec<f64>]) -> Result<(), FigureError> {
         let j = ((ys[k] - gy[0]) / wy).round() as usize;
         f[j][i] += n[k];
     }
+    // The axes span the bins that hold all but 0.05 % of the particles on either side of each
+    // axis: a few far outliers (D² of a particle that just lost its contacts) would otherwise
+    // leave most of the panel empty.
+    let (i0, i1) = bulk(&(0..nx).map(|i| f.iter().map(|r| r[i]).sum()).collect::<Vec<f64>>());
+    let (j0, j1) = bulk(&f.iter().map(|r| r.iter().sum()).collect::<Vec<f64>>());
+    let (x, y): (Vec<f64>, Vec<f64>) = (x[i0..=i1].to_vec(), y[j0..=j1].to_vec());
+    let f: Vec<Vec<f64>> = f[j0..=j1].iter().map(|r| r[i0..=i1].to_vec()).collect();
+    let (nx, ny) = (x.len(), y.len());
     let top = f.iter().flatten().copied().fold(0.0, f64::max);
     let lf: Vec<Vec<f64>> = f
         .iter()
@@ -563,4 +592,21 @@ fn contours(area: &Area, h: &[Vec<f64>]) -> Result<(), FigureError> {
         .draw()
         .map_err(plot_err)?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_histogram_window_drops_far_outliers_only() {
+        // 10 000 particles in bins 10..20 and one far outlier on each side.
+        let mut m = vec![0.0; 100];
+        m[0] = 1.0;
+        m[99] = 1.0;
+        for c in &mut m[10..20] {
+            *c = 1000.0;
+        }
+        assert_eq!(super::bulk(&m), (10, 19));
+        assert_eq!(super::bulk(&[1.0; 10]), (0, 9));
+        assert_eq!(super::bulk(&[0.0, 5.0]), (0, 1));
+    }
 }
