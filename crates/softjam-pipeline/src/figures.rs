@@ -500,7 +500,15 @@ fn bulk(m: &[f64]) -> (usize, usize) {
         acc += m[hi];
         hi -= 1;
     }
-    (lo, hi.max((lo + 1).min(m.len() - 1)))
+    // Two bins at least: the contours need a grid.
+    if hi <= lo {
+        if lo + 1 < m.len() {
+            hi = lo + 1;
+        } else {
+            lo = lo.saturating_sub(1);
+        }
+    }
+    (lo, hi)
 }
 
 fn contours(area: &Area, h: &[Vec<f64>]) -> Result<(), FigureError> {
