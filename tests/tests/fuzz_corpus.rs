@@ -205,7 +205,16 @@ fn mutated_parquet_init_tables_are_errors_or_tables() {
     let mut s = 5u64;
     let (mut tables, mut tried) = (0, 0);
     for (p, bytes) in inputs("init_parquet") {
-        let whole = softjam_sim::init::parquet_table::<2>(&bytes, "t.parquet");
+        let mut whole = None;
+        bounded(&p, bytes.len(), || {
+            whole = Some(softjam_sim::init::parquet_table::<2>(&bytes, "t.parquet"));
+        });
+        let whole = whole.expect("ran");
+        // The seed tables are tables; a regression (a fuzzer's finding) is an error, not a panic.
+        if p.components().any(|c| c.as_os_str() == "regressions") {
+            assert!(whole.is_err(), "{}: read as a table", p.display());
+            continue;
+        }
         assert!(whole.is_ok(), "{}: {:?}", p.display(), whole.err());
         for _ in 0..400 {
             let mut b = bytes.clone();

@@ -249,6 +249,18 @@ fn parquet_columns<const D: usize>(bytes: &[u8]) -> Result<(Vec<Vec<f64>>, Vec<f
     let axes = ["x", "y", "z"];
     let cols: Vec<Vec<f64>> = (0..D).map(|k| column(axes[k])).collect::<Result<_, _>>()?;
     let radii = column("radius")?;
+    // A corrupt file can give columns of different lengths (found by the init_parquet fuzz
+    // target: an empty `x` beside two radii).
+    for (k, c) in cols.iter().enumerate() {
+        if c.len() != radii.len() {
+            return Err(format!(
+                "column `{}` has {} rows but `radius` has {} (a corrupt table)",
+                axes[k],
+                c.len(),
+                radii.len()
+            ));
+        }
+    }
     Ok((cols, radii))
 }
 
