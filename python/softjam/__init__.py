@@ -27,7 +27,8 @@ __all__ = ["open", "run", "Recording", "Frame", "SoftjamError", "analyze", "__ve
 class Frame:
     """One particle frame. Positions are wrapped into [0, L) with integer image counts
     (unwrapped = positions + images * box_side); velocities are v_i = F_i at t; particle i
-    is row i (`ids` is 0..n-1)."""
+    is row i (`ids` is 0..n-1). The arrays are read-only: positions and velocities view the
+    recording's decompressed bytes without a copy."""
 
     step: int
     t: float
@@ -50,6 +51,9 @@ class Recording:
         self._inner = inner
         header = inner._header()
         self._radii = np.frombuffer(header.pop("radii"), dtype="<f8")
+        # One read-only array shared by every frame (ids are always 0..n-1).
+        self._ids = np.arange(len(self._radii), dtype=np.uint32)
+        self._ids.flags.writeable = False
         self._dim = int(header["dim"])
         self.header: Dict[str, Any] = header
         """The run header, with `config` the resolved run configuration (every key)."""
@@ -111,11 +115,11 @@ class Recording:
             step=step,
             t=t,
             box_side=box_side,
-            positions=np.frombuffer(pos, dtype="<f8").reshape(n, d),
-            images=np.frombuffer(img, dtype="<i4").reshape(n, d),
-            velocities=np.frombuffer(vel, dtype="<f8").reshape(n, d),
+            positions=np.asarray(pos).reshape(n, d),
+            images=np.asarray(img).reshape(n, d),
+            velocities=np.asarray(vel).reshape(n, d),
             radii=self._radii,
-            ids=np.arange(n, dtype=np.uint32),
+            ids=self._ids,
         )
 
 

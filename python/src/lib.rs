@@ -6,6 +6,7 @@ mod analyze;
 mod arrow;
 mod recording;
 mod run;
+mod view;
 
 use pyo3::create_exception;
 use pyo3::exceptions::PyException;
@@ -29,6 +30,7 @@ fn _softjam(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<recording::Recording>()?;
     m.add_class::<recording::Frames>()?;
+    m.add_class::<view::View>()?;
     m.add_class::<arrow::ArrowStream>()?;
     m.add_function(wrap_pyfunction!(recording::open, m)?)?;
     m.add_function(wrap_pyfunction!(run::run, m)?)?;

@@ -11,6 +11,8 @@ use softjam_analysis::analyze::Recording as Rec;
 use softjam_core::Frame;
 use softjam_record::{RawMessage, ReplayError};
 use softjam_schema::fast_frame::{frame_from_bytes, images_into, packed_frame, PackedVelocities};
+use crate::view::View;
+use std::any::Any;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -19,28 +21,8 @@ pub struct Recording {
     pub inner: Arc<Rec>,
 }
 
-/// Packed little-endian rows, D values each.
-fn rows_bytes<'py, T: Copy, const D: usize>(
-    py: Python<'py>,
-    rows: &[[T; D]],
-    le: impl Fn(T) -> [u8; 8],
-    width: usize,
-) -> Bound<'py, PyBytes> {
-    let mut out = Vec::with_capacity(rows.len() * D * width);
-    for r in rows {
-        for &x in r {
-            out.extend_from_slice(&le(x)[..width]);
-        }
-    }
-    PyBytes::new(py, &out)
-}
-
-fn f64s<'py, const D: usize>(py: Python<'py>, rows: &[[f64; D]]) -> Bound<'py, PyBytes> {
-    rows_bytes(py, rows, f64::to_le_bytes, 8)
-}
-
-fn i32s<'py, const D: usize>(py: Python<'py>, rows: &[[i32; D]]) -> Bound<'py, PyBytes> {
-    rows_bytes(py, rows, |x| i64::from(x).to_le_bytes(), 4)
+fn flat<T: Copy + Send + Sync + 'static, const D: usize>(rows: &[[T; D]], typestr: &'static str) -> View {
+    View::owned(rows.iter().flatten().copied().collect::<Vec<T>>(), typestr)
 }
 
 /// A frame as (step, t, box_side, positions, images, velocities); the Python side shapes it.
@@ -49,52 +31,56 @@ fn frame_tuple<'py, const D: usize>(py: Python<'py>, f: &Frame<D>) -> PyResult<B
         f.step,
         f.t,
         f.box_side,
-        f64s(py, &f.positions),
-        i32s(py, &f.images),
-        f64s(py, &f.velocities),
+        flat(&f.positions, "<f8"),
+        flat(&f.images, "<i4"),
+        flat(&f.velocities, "<f8"),
     )
         .into_pyobject(py)
         .map(|t| t.into_any())
 }
 
-/// A frame message as that tuple: the packed arrays copied straight out of the message
-/// (positions and f64 velocities are the stored bytes; images are varints, decoded into the
-/// buffer), or, for an encoding softjam does not write, through the full decoder.
+/// A frame message as that tuple, its arrays as [`View`]s: positions and f64 velocities are
+/// views of the decompressed chunk (no copy), images are varints decoded into a new array;
+/// an encoding softjam does not write goes through the full decoder.
 fn message_tuple<'py, const D: usize>(
     py: Python<'py>,
-    data: &[u8],
-    radii: &[f64],
+    m: &RawMessage<'_>,
+    rec: &Arc<Rec>,
 ) -> PyResult<Bound<'py, PyAny>> {
+    let radii = &rec.replay().header().radii;
     let n = radii.len();
-    let p = match packed_frame::<D>(data, n) {
+    let p = match packed_frame::<D>(m, n) {
         Some(Ok(p)) => p,
         Some(Err(e)) => return Err(error(e)),
         None => {
-            let f = frame_from_bytes::<D>(data, radii).map_err(error)?;
+            let f = frame_from_bytes::<D>(m, radii).map_err(error)?;
             return frame_tuple(py, &f);
         }
     };
-    let positions = PyBytes::new(py, p.positions);
-    let images = PyBytes::new_with(py, n * D * 4, |b| {
-        if images_into(p.images, b) {
-            Ok(())
-        } else {
-            Err(error(format!(
-                "frame at t = {}: its image counts are not {} packed varints (a corrupt message)",
-                p.t,
-                n * D
-            )))
+    let owner = || -> Box<dyn Any + Send + Sync> {
+        match m.chunk() {
+            Some(c) => Box::new(c),
+            None => Box::new(rec.clone()),
         }
-    })?;
+    };
+    let positions = View::borrowed(owner(), p.positions, "<f8");
+    let mut images = vec![0i32; n * D];
+    if !images_into(p.images, &mut images) {
+        return Err(error(format!(
+            "frame at t = {}: its image counts are not {} packed varints (a corrupt message)",
+            p.t,
+            n * D
+        )));
+    }
+    let images = View::owned(images, "<i4");
     let velocities = match p.velocities {
-        PackedVelocities::F64(v) => PyBytes::new(py, v),
-        PackedVelocities::F32(v) => PyBytes::new_with(py, n * D * 8, |b| {
-            for (o, c) in b.chunks_exact_mut(8).zip(v.chunks_exact(4)) {
-                let x = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-                o.copy_from_slice(&f64::from(x).to_le_bytes());
-            }
-            Ok(())
-        })?,
+        PackedVelocities::F64(v) => View::borrowed(owner(), v, "<f8"),
+        PackedVelocities::F32(v) => View::owned(
+            v.chunks_exact(4)
+                .map(|c| f64::from(f32::from_le_bytes([c[0], c[1], c[2], c[3]])))
+                .collect::<Vec<f64>>(),
+            "<f8",
+        ),
     };
     (p.step, p.t, p.box_side, positions, images, velocities)
         .into_pyobject(py)
@@ -192,10 +178,9 @@ impl Recording {
     fn _frame<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyAny>> {
         let r = self.inner.replay();
         let m = r.frame_message_nearest(t).map_err(error)?;
-        let radii = &r.header().radii;
         match r.dim() {
-            2 => message_tuple::<2>(py, &m, radii),
-            _ => message_tuple::<3>(py, &m, radii),
+            2 => message_tuple::<2>(py, &m, &self.inner),
+            _ => message_tuple::<3>(py, &m, &self.inner),
         }
     }
 
@@ -251,7 +236,7 @@ fn tracers<const D: usize>(rec: &Rec) -> Result<DataFrame, String> {
     DataFrame::new_infer_height(cols).map_err(|e| e.to_string())
 }
 
-type FrameIter<'a> = Box<dyn Iterator<Item = Result<RawMessage<'a>, ReplayError>> + 'a>;
+type FrameIter<'a> = Box<dyn Iterator<Item = Result<RawMessage<'a>, ReplayError>> + Send + 'a>;
 
 self_cell::self_cell!(
     struct FramesCell {
@@ -281,14 +266,15 @@ impl Frames {
         slf
     }
 
+    /// Waits for the next frame's chunk with the GIL released (it is decompressed ahead on
+    /// other threads), then shapes the frame.
     fn __next__<'py>(&mut self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
         self.cell.with_dependent_mut(|rec, it| {
-            let r = rec.replay();
-            match it.next() {
+            match py.detach(|| it.next()) {
                 None => Ok(None),
-                Some(Ok(m)) => match r.dim() {
-                    2 => message_tuple::<2>(py, &m, &r.header().radii).map(Some),
-                    _ => message_tuple::<3>(py, &m, &r.header().radii).map(Some),
+                Some(Ok(m)) => match rec.dim() {
+                    2 => message_tuple::<2>(py, &m, rec).map(Some),
+                    _ => message_tuple::<3>(py, &m, rec).map(Some),
                 },
                 Some(Err(ReplayError::Truncated { .. })) if rec.allow_truncated() => Ok(None),
                 Some(Err(e)) => Err(error(e)),

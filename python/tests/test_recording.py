@@ -1,8 +1,10 @@
 """softjam.open against the recording's own contents, read independently through the
 `mcap` + `mcap-protobuf-support` packages (no softjam code), and its errors."""
 
+import gc
 import os
 import shutil
+import subprocess
 
 import numpy as np
 import polars as pl
@@ -11,6 +13,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 import softjam
+from conftest import tool
 
 
 def independent(path):
@@ -102,3 +105,29 @@ def test_truncated_needs_allow_truncated(rec2, tmp_path):
     t = softjam.analyze.decay(rec)
     assert t.meta["decay"]["input_truncated"] == "true"
     assert 0 < t["decay"].height < full.diagnostics().height
+
+
+def test_large_frames_are_views_that_outlive_the_reader(work):
+    """Frames of 40 000 particles (chunks of ~2 MB) are decompressed ahead on other threads
+    and handed out as read-only views of the chunk; every frame stays intact while all are
+    held, after the recording object is gone, and equal to the generic reader's."""
+    cfg = work / "large.toml"
+    cfg.write_text(
+        "version = 1\ndim = 2\nn = 40000\nt_end = 2.0\n[frames]\nper_decade = 6\nt_min = 0.5\n"
+        "[record]\nchunk_size = 1048576\n"
+    )
+    path = work / "large.mcap"
+    subprocess.run(
+        [tool("softjam-sim"), "run", "--quiet", "--config", str(cfg), "--out", str(path)],
+        check=True,
+        capture_output=True,
+    )
+    frames = list(softjam.open(path).frames())
+    gc.collect()
+    ref = independent(path)["/frames"]
+    assert len(frames) == len(ref) >= 3
+    for f, m in zip(frames, ref):
+        assert not f.positions.flags.writeable and not f.velocities.flags.writeable
+        np.testing.assert_array_equal(f.positions, np.asarray(m.positions).reshape(-1, 2))
+        np.testing.assert_array_equal(f.velocities, np.asarray(m.velocities).reshape(-1, 2))
+        np.testing.assert_array_equal(f.images, np.asarray(m.images).reshape(-1, 2))

@@ -9,6 +9,7 @@ pub mod replay;
 pub mod topics;
 
 pub use recorder::{Compression, RecordOptions, Recorder};
+pub use records::ChunkBuf;
 pub use replay::{RawMessage, Replay, ReplayError, Sample};
 
 #[derive(Debug, thiserror::Error)]

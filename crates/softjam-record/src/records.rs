@@ -10,9 +10,20 @@
 //! that its available bytes decompress to, then the reason the file ends.
 
 use mcap::records::MessageHeader;
+use std::collections::VecDeque;
 use std::io::Read;
 use std::ops::{Deref, Range};
 use std::sync::Arc;
+use std::thread::JoinHandle;
+
+/// The bytes of a whole file, shared with the threads that decompress chunks ahead.
+pub(crate) type Source = Arc<dyn AsRef<[u8]> + Send + Sync>;
+
+/// The least uncompressed size of a chunk worth decompressing ahead on a thread of its own:
+/// a frame of 10⁶ particles is one chunk of ~34 MB that takes ~40 ms to decompress, which
+/// the reader overlaps with its own work on the previous frame; small chunks (diagnostics)
+/// are decompressed in place.
+const AHEAD_MIN_BYTES: u64 = 1 << 20;
 
 /// The most a chunk can expand, by its format: a zstd block of 128 KiB repeating one byte is
 /// 4 bytes (2¹⁵×), and an lz4 sequence expands at most about 255×. (Real chunks can come
@@ -34,11 +45,43 @@ const OP_CHUNK: u8 = 0x06;
 const OP_DATA_END: u8 = 0x0F;
 const MESSAGE_HEADER_LEN: usize = 2 + 4 + 8 + 8;
 
+type Pool = std::sync::Mutex<Vec<Vec<u8>>>;
+
+/// A decompressed chunk. Its buffer goes back to the reader that made it once the last
+/// message borrowing it is dropped, to be decompressed into again: a fresh buffer of tens of
+/// MB costs a page fault per 4 KiB (and one that large is mapped and unmapped by malloc
+/// each time).
+pub struct ChunkBuf {
+    bytes: Vec<u8>,
+    pool: std::sync::Weak<Pool>,
+}
+
+impl Deref for ChunkBuf {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.bytes
+    }
+}
+
+impl Drop for ChunkBuf {
+    fn drop(&mut self) {
+        if let Some(pool) = self.pool.upgrade() {
+            if let Ok(mut spare) = pool.lock() {
+                // One spare feeds the next chunk decompressed ahead; more would only stay
+                // resident.
+                if spare.is_empty() {
+                    spare.push(std::mem::take(&mut self.bytes));
+                }
+            }
+        }
+    }
+}
+
 /// A message's bytes: in the file, or in a decompressed chunk that its messages share (a
 /// frame is not copied out of its chunk).
 pub(crate) enum Data<'a> {
     File(&'a [u8]),
-    Chunk(Arc<Vec<u8>>, Range<usize>),
+    Chunk(Arc<ChunkBuf>, Range<usize>),
 }
 
 impl Deref for Data<'_> {
@@ -54,7 +97,7 @@ impl Deref for Data<'_> {
 /// A chunk's records: the file's bytes when it was stored uncompressed.
 enum Chunk<'a> {
     File(&'a [u8]),
-    Owned(Arc<Vec<u8>>),
+    Owned(Arc<ChunkBuf>),
 }
 
 impl Chunk<'_> {
@@ -89,7 +132,17 @@ pub(crate) struct Records<'a> {
     done: bool,
     /// Called with (offset, length) of a compressed chunk's bytes once they are decompressed,
     /// so the caller can drop them from memory (a mapped file's pages count as resident).
-    release: Box<dyn Fn(usize, usize) + 'a>,
+    release: Box<dyn Fn(usize, usize) + Send + 'a>,
+    /// The file again, owned, when chunks may be decompressed ahead on other threads, and how
+    /// many at most at once (each holds a chunk's buffer).
+    source: Option<(Source, usize)>,
+    /// Chunks being decompressed ahead, in file order: the offset of each chunk record and
+    /// its decompressed, CRC-checked records.
+    ahead: VecDeque<(usize, JoinHandle<Result<Vec<u8>, String>>)>,
+    /// Where the look for the next chunk to decompress ahead goes on from.
+    scan: usize,
+    /// Buffers of chunks whose messages are all dropped, to decompress into again.
+    spare: Arc<Pool>,
 }
 
 /// A record at `pos` of `bytes`: its opcode and the range of its body, or why it is not whole.
@@ -155,7 +208,16 @@ fn chunk_head(body: &[u8], partial: bool) -> Result<ChunkHead<'_>, String> {
 
 impl<'a> Records<'a> {
     /// `file` starts with the 8 magic bytes, which the caller has checked.
-    pub(crate) fn new(file: &'a [u8], release: Box<dyn Fn(usize, usize) + 'a>) -> Self {
+    /// With a `source` (the same bytes as `file`) and a depth, up to that many large chunks
+    /// are decompressed ahead.
+    pub(crate) fn new(
+        file: &'a [u8],
+        release: Box<dyn Fn(usize, usize) + Send + 'a>,
+        source: Option<(Source, usize)>,
+    ) -> Self {
+        debug_assert!(source
+            .as_ref()
+            .is_none_or(|(s, _)| (**s).as_ref().as_ptr() == file.as_ptr()));
         Self {
             file,
             at: 8.min(file.len()),
@@ -164,7 +226,54 @@ impl<'a> Records<'a> {
             cut: None,
             done: false,
             release,
+            source,
+            ahead: VecDeque::new(),
+            scan: 8.min(file.len()),
+            spare: Arc::default(),
         }
+    }
+
+    /// Starts decompressing the next large chunks after `self.at`, up to the depth at once.
+    /// Stops at anything that is not a whole record: the reader reaches it in order and
+    /// reports it there.
+    fn read_ahead(&mut self) {
+        let Some((source, depth)) = &self.source else { return };
+        self.scan = self.scan.max(self.at);
+        while self.ahead.len() < *depth && self.scan < self.file.len() {
+            let Ok((op, body)) = split(self.file, self.scan) else { return };
+            let at = self.scan;
+            self.scan = body.end;
+            match op {
+                OP_DATA_END => return,
+                OP_CHUNK => {}
+                _ => continue,
+            }
+            let Ok(head) = chunk_head(&self.file[body.clone()], false) else { return };
+            if head.compression.is_empty() || head.size < AHEAD_MIN_BYTES {
+                continue;
+            }
+            let source = source.clone();
+            let spare = self.spare_buffer();
+            let job = std::thread::spawn(move || {
+                let file: &[u8] = (*source).as_ref();
+                let head = chunk_head(&file[body], false)?;
+                inflate(&head, spare, false)
+            });
+            self.ahead.push_back((at, job));
+        }
+    }
+
+    /// The chunk record at `at` decompressed ahead, if it was.
+    fn take_ahead(&mut self, at: usize) -> Option<Result<Vec<u8>, String>> {
+        while self.ahead.front().is_some_and(|(a, _)| *a < at) {
+            self.ahead.pop_front();
+        }
+        match self.ahead.front() {
+            Some((a, _)) if *a == at => {}
+            _ => return None,
+        }
+        let (_, job) = self.ahead.pop_front()?;
+        Some(job.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
     }
 
     /// The next channel or message; `None` at the end of the data section. An error is the
@@ -207,11 +316,20 @@ impl<'a> Records<'a> {
                 }
                 Err(why) => return self.fail(why),
             };
+            let record_at = self.at;
             self.at = body.end;
             let body = &self.file[body];
             match op {
                 OP_CHUNK => {
-                    if let Err(e) = self.open_chunk(body, false) {
+                    // The current chunk's buffer goes back to the pool if nothing holds it.
+                    self.chunk = Chunk::File(&[]);
+                    let done_ahead = self.take_ahead(record_at);
+                    self.read_ahead();
+                    let opened = match done_ahead {
+                        Some(records) => self.use_chunk(body, records),
+                        None => self.open_chunk(body, false),
+                    };
+                    if let Err(e) = opened {
                         return self.fail(e);
                     }
                 }
@@ -231,6 +349,7 @@ impl<'a> Records<'a> {
 
     fn fail(&mut self, why: String) -> Option<Result<Item<'a>, String>> {
         self.done = true;
+        self.ahead.clear();
         self.at = self.file.len();
         self.chunk = Chunk::File(&[]);
         self.pos = 0;
@@ -240,26 +359,39 @@ impl<'a> Records<'a> {
     /// Decompresses a chunk (as much of it as there is, when `partial`) and checks its CRC.
     fn open_chunk(&mut self, body: &'a [u8], partial: bool) -> Result<(), String> {
         let head = chunk_head(body, partial)?;
-        // The previous chunk's buffer, when no message of it is still held.
-        let spare = match std::mem::replace(&mut self.chunk, Chunk::File(&[])) {
-            Chunk::Owned(v) => Arc::try_unwrap(v).ok(),
-            Chunk::File(_) => None,
-        };
-        let chunk = decompress(head.compression, head.size, head.records, spare, partial)?;
-        if let Chunk::Owned(_) = chunk {
-            let at = head.records.as_ptr() as usize - self.file.as_ptr() as usize;
-            (self.release)(at, head.records.len());
-        }
-        if head.crc != 0 && !partial {
-            let crc = crc32fast::hash(chunk.bytes());
-            if crc != head.crc {
+        if head.compression.is_empty() {
+            let (size, got) = (head.size, head.records.len() as u64);
+            if size != got && !partial {
                 return Err(format!(
-                    "a chunk's CRC is {crc:#010x}, its header says {:#010x} (corrupt data)",
-                    head.crc
+                    "an uncompressed chunk holds {got} bytes but says {size}"
                 ));
             }
+            if !partial {
+                check_crc(&head, head.records)?;
+            }
+            self.chunk = Chunk::File(head.records);
+            self.pos = 0;
+            return Ok(());
         }
-        self.chunk = chunk;
+        self.chunk = Chunk::File(&[]);
+        let records = inflate(&head, self.spare_buffer(), partial)?;
+        self.use_chunk(body, Ok(records))
+    }
+
+    fn spare_buffer(&self) -> Option<Vec<u8>> {
+        self.spare.lock().ok()?.pop()
+    }
+
+    /// Makes a decompressed chunk the current one and lets its compressed bytes go.
+    fn use_chunk(&mut self, body: &'a [u8], records: Result<Vec<u8>, String>) -> Result<(), String> {
+        let records = records?;
+        let head = chunk_head(body, true)?;
+        let at = head.records.as_ptr() as usize - self.file.as_ptr() as usize;
+        (self.release)(at, head.records.len());
+        self.chunk = Chunk::Owned(Arc::new(ChunkBuf {
+            bytes: records,
+            pool: Arc::downgrade(&self.spare),
+        }));
         self.pos = 0;
         Ok(())
     }
@@ -324,24 +456,25 @@ fn record<'a, 'b>(
     }
 }
 
-/// `spare` is a buffer to reuse.
-/// When `partial`, `data` is cut short: what it decompresses to is kept, up to the error.
-fn decompress<'a>(
-    compression: &str,
-    size: u64,
-    data: &'a [u8],
-    spare: Option<Vec<u8>>,
-    partial: bool,
-) -> Result<Chunk<'a>, String> {
-    let compressed = data.len() as u64;
-    if compression.is_empty() {
-        if size != compressed && !partial {
-            return Err(format!(
-                "an uncompressed chunk holds {compressed} bytes but says {size}"
-            ));
-        }
-        return Ok(Chunk::File(data));
+fn check_crc(head: &ChunkHead<'_>, records: &[u8]) -> Result<(), String> {
+    if head.crc == 0 {
+        return Ok(());
     }
+    let crc = crc32fast::hash(records);
+    if crc != head.crc {
+        return Err(format!(
+            "a chunk's CRC is {crc:#010x}, its header says {:#010x} (corrupt data)",
+            head.crc
+        ));
+    }
+    Ok(())
+}
+
+/// A compressed chunk's records, CRC-checked; `spare` is a buffer to reuse. When `partial`,
+/// the chunk is cut short: what it decompresses to is kept, up to the error, unchecked.
+fn inflate(head: &ChunkHead<'_>, spare: Option<Vec<u8>>, partial: bool) -> Result<Vec<u8>, String> {
+    let (compression, size, data) = (head.compression, head.size, head.records);
+    let compressed = data.len() as u64;
     if size
         > compressed
             .saturating_mul(max_ratio(compression))
@@ -379,7 +512,10 @@ fn decompress<'a>(
         }
         _ => {}
     }
-    Ok(Chunk::Owned(Arc::new(out)))
+    if !partial {
+        check_crc(head, &out)?;
+    }
+    Ok(out)
 }
 
 /// Reads `r` to its end or its first error, keeping one byte past `size` at most, so that a

@@ -2,7 +2,7 @@
 //! stays bounded by one decompressed chunk and one decoded frame. A truncated file (a killed
 //! run) yields everything up to its last complete chunk, then a [`ReplayError::Truncated`].
 
-use crate::records::{Data, Item, Records};
+use crate::records::{ChunkBuf, Data, Item, Records};
 use crate::topics;
 use prost::Message;
 use softjam_core::{Checkpoint, Diagnostics, Frame};
@@ -149,6 +149,12 @@ impl Bytes {
     }
 }
 
+impl AsRef<[u8]> for Bytes {
+    fn as_ref(&self) -> &[u8] {
+        self
+    }
+}
+
 impl std::ops::Deref for Bytes {
     type Target = [u8];
     fn deref(&self) -> &[u8] {
@@ -165,6 +171,18 @@ pub struct RawMessage<'a> {
     data: Data<'a>,
 }
 
+impl RawMessage<'_> {
+    /// The decompressed chunk that holds these bytes, shared: a reader that hands out views
+    /// of the message keeps it alive with this. `None` for bytes that lie in the file itself
+    /// (an uncompressed chunk), which live as long as the [`Replay`].
+    pub fn chunk(&self) -> Option<Arc<ChunkBuf>> {
+        match &self.data {
+            Data::Chunk(c, _) => Some(c.clone()),
+            Data::File(_) => None,
+        }
+    }
+}
+
 impl std::ops::Deref for RawMessage<'_> {
     type Target = [u8];
     fn deref(&self) -> &[u8] {
@@ -172,10 +190,19 @@ impl std::ops::Deref for RawMessage<'_> {
     }
 }
 
+/// Chunks decompressed ahead of the reader, on threads of their own: none for the typed
+/// readers, whose callers (the analyses) spend far longer on a frame than its decompression
+/// and would hold each extra chunk's buffer in memory for little (one ahead cost `fields`
+/// 58 MB of peak RSS on an N = 10⁶ recording and saved 4 % of its time), and two for
+/// [`Replay::frame_messages`], whose callers (the Python package) do little with a frame, so
+/// that both cores decompress (~34 MB, ~40 ms a frame at N = 10⁶ in d = 2).
+const READ_AHEAD: usize = 0;
+const READ_AHEAD_FRAMES: usize = 2;
+
 /// An open recording.
 pub struct Replay {
     path: PathBuf,
-    map: Bytes,
+    map: Arc<Bytes>,
     header: wire::RunHeader,
     finished: bool,
 }
@@ -231,7 +258,7 @@ impl Replay {
         let finished = has_summary(&map);
         let mut r = Self {
             path: path.to_path_buf(),
-            map,
+            map: Arc::new(map),
             header: wire::RunHeader::default(),
             finished,
         };
@@ -296,10 +323,16 @@ impl Replay {
     fn raw<'a>(
         &'a self,
         keep: impl Fn(&str) -> bool + 'a,
+        ahead: usize,
     ) -> impl Iterator<Item = Result<(Arc<str>, mcap::records::MessageHeader, Data<'a>), ReplayError>> + 'a
     {
         let p = self.path.display().to_string();
-        let mut records = Records::new(&self.map, Box::new(|at, len| self.map.release(at, len)));
+        let source: crate::records::Source = self.map.clone();
+        let mut records = Records::new(
+            &self.map,
+            Box::new(|at, len| self.map.release(at, len)),
+            Some((source, ahead)),
+        );
         let mut topics: HashMap<u16, Option<Arc<str>>> = HashMap::new();
         let (mut done, mut count, mut last_t) = (false, 0u64, f64::NAN);
         std::iter::from_fn(move || loop {
@@ -355,7 +388,7 @@ impl Replay {
     pub fn samples(
         &self,
     ) -> Result<impl Iterator<Item = Result<Sample, ReplayError>> + '_, ReplayError> {
-        Ok(self.raw(|_| true).map(|m| {
+        Ok(self.raw(|_| true, READ_AHEAD).map(|m| {
             m.map(|(topic, h, data)| Sample {
                 topic: topic.to_string(),
                 log_time: h.log_time,
@@ -371,7 +404,7 @@ impl Replay {
         &'a self,
         topic: &'a str,
     ) -> Result<impl Iterator<Item = Result<T, ReplayError>> + 'a, ReplayError> {
-        Ok(self.raw(move |t| t == topic).map(move |m| {
+        Ok(self.raw(move |t| t == topic, READ_AHEAD).map(move |m| {
             let (_, h, data) = m?;
             T::decode(&*data).map_err(|e| self.decode_err(topic, h.log_time, e))
         }))
@@ -394,7 +427,7 @@ impl Replay {
         &self,
     ) -> Result<impl Iterator<Item = Result<Frame<D>, ReplayError>> + '_, ReplayError> {
         self.check_dim::<D>()?;
-        Ok(self.raw(|t| t == topics::FRAMES).map(move |m| {
+        Ok(self.raw(|t| t == topics::FRAMES, READ_AHEAD).map(move |m| {
             let (_, h, data) = m?;
             self.decode_frame::<D>(&data, h.log_time)
         }))
@@ -408,7 +441,7 @@ impl Replay {
         ReplayError,
     > {
         self.check_dim::<D>()?;
-        Ok(self.raw(|t| t == topics::TRACERS).map(move |m| {
+        Ok(self.raw(|t| t == topics::TRACERS, READ_AHEAD).map(move |m| {
             let (_, h, data) = m?;
             self.decode_tracers::<D>(&data, h.log_time)
         }))
@@ -446,7 +479,7 @@ impl Replay {
     /// themselves (the Python package copies the packed arrays straight into its buffers);
     /// the last item is an error if the file is cut short.
     pub fn frame_messages(&self) -> impl Iterator<Item = Result<RawMessage<'_>, ReplayError>> + '_ {
-        self.raw(|t| t == topics::FRAMES)
+        self.raw(|t| t == topics::FRAMES, READ_AHEAD_FRAMES)
             .map(|m| m.map(|(_, h, data)| RawMessage { log_time: h.log_time, data }))
     }
 
@@ -554,7 +587,7 @@ impl Replay {
         self.check_dim::<D>()?;
         // Only /checkpoints messages are looked at, and the last one is kept, not copied.
         let mut last = None;
-        for m in self.raw(|t| t == topics::CHECKPOINTS) {
+        for m in self.raw(|t| t == topics::CHECKPOINTS, READ_AHEAD) {
             match m {
                 Ok((_, h, data)) => last = Some((h.log_time, data)),
                 Err(ReplayError::Truncated { .. }) => {}
@@ -584,7 +617,7 @@ impl Replay {
 
     fn verify_d<const D: usize>(&self) -> Result<BTreeMap<String, u64>, ReplayError> {
         let mut counts = BTreeMap::new();
-        for m in self.raw(|_| true) {
+        for m in self.raw(|_| true, READ_AHEAD) {
             let (topic, h, data) = m?;
             let t = h.log_time;
             match &*topic {

@@ -538,3 +538,75 @@ fn corrupt_lengths_are_refused_before_allocating() {
     let e = read_everything(b).expect_err("refused").to_string();
     assert!(e.contains("claims"), "{e}");
 }
+
+/// Frames of 40 000 particles are chunks of ~1.9 MB, which `frame_messages` decompresses
+/// ahead of the reader on other threads, into buffers it reuses once no message holds them.
+/// Holding every message at once (no buffer can be reused) and decoding them one at a time
+/// (each is reused) must both give the frames as written, in order; a chunk corrupted in the
+/// middle of the read-ahead is reported where the reader reaches it, after the frames before.
+#[test]
+fn frames_decompressed_ahead_read_back_in_order() {
+    let n = 40_000;
+    let radii = header(n).radii;
+    let decode = |m: &softjam_record::RawMessage<'_>| {
+        softjam_schema::fast_frame::frame_from_bytes::<2>(m, &radii).expect("decode")
+    };
+    for c in [Compression::Zstd, Compression::Lz4] {
+        let path = tmp(&format!("ahead-{c:?}.mcap"));
+        // Chunks of one frame each: a chunk is closed once it passes 1 MiB.
+        let opts = RecordOptions {
+            compression: c,
+            chunk_size: 1 << 20,
+            ..RecordOptions::default()
+        };
+        let r = Recorder::<2>::create(&path, &header(n), &opts).expect("create");
+        let written: Vec<Frame<2>> = (0..7).map(|k| frame(n, k)).collect();
+        for f in &written {
+            r.frame(f.clone()).expect("frame");
+        }
+        r.finish().expect("finish");
+        let replay = Replay::open(&path).expect("open");
+        let held: Vec<_> = replay
+            .frame_messages()
+            .collect::<Result<_, _>>()
+            .expect("messages");
+        assert!(held.iter().all(|m| m.len() > 1 << 20), "chunks too small to be read ahead");
+        let decoded: Vec<Frame<2>> = held.iter().map(decode).collect();
+        assert_eq!(decoded, written, "{c:?}: every message held");
+        drop(held);
+        for _ in 0..2 {
+            let one_by_one: Vec<Frame<2>> = replay
+                .frame_messages()
+                .map(|m| decode(&m.expect("message")))
+                .collect();
+            assert_eq!(one_by_one, written, "{c:?}: buffers reused");
+        }
+        assert_eq!(
+            replay.frames::<2>().expect("frames").collect::<Result<Vec<_>, _>>().expect("typed"),
+            written
+        );
+        // Corrupt the fourth frame's chunk: three frames, then the reason.
+        let mut bytes = std::fs::read(&path).expect("read");
+        let chunks: Vec<_> = records(&bytes)
+            .into_iter()
+            .filter(|&(op, at, _)| {
+                let size = &bytes[at + 9 + UNCOMPRESSED_SIZE..at + 9 + UNCOMPRESSED_SIZE + 8];
+                op == CHUNK && u64::from_le_bytes(size.try_into().expect("8")) > 1 << 20
+            })
+            .collect();
+        let (_, at, len) = chunks[3];
+        bytes[at + 9 + len / 2] ^= 0x5a;
+        let r = Replay::from_bytes(bytes, "corrupt.mcap").expect("header intact");
+        let got: Vec<_> = r.frame_messages().collect();
+        assert_eq!(got.len(), 4, "{c:?}");
+        for (m, w) in got.iter().zip(&written).take(3) {
+            assert_eq!(&decode(m.as_ref().expect("intact frame")), w);
+        }
+        assert!(
+            // Messages counted: the header and three frames.
+            matches!(&got[3], Err(ReplayError::Truncated { messages: 4, .. })),
+            "{c:?}: {:?}",
+            got[3].as_ref().err()
+        );
+    }
+}

@@ -292,11 +292,10 @@ pub fn packed_frame<const D: usize>(
     Some(check())
 }
 
-/// Decodes packed zigzag-varint image counts into `out` as little-endian i32, 4 bytes each;
-/// false unless they fill `out` exactly.
-pub fn images_into(images: &[u8], out: &mut [u8]) -> bool {
+/// Decodes packed zigzag-varint image counts into `out`; false unless they fill it exactly.
+pub fn images_into(images: &[u8], out: &mut [i32]) -> bool {
     let mut at = 0;
-    for slot in out.chunks_exact_mut(4) {
+    for slot in out.iter_mut() {
         let v = match images.get(at) {
             Some(&b) if b < 0x80 => {
                 at += 1;
@@ -308,9 +307,9 @@ pub fn images_into(images: &[u8], out: &mut [u8]) -> bool {
             },
             None => return false,
         };
-        slot.copy_from_slice(&(((v >> 1) as i32) ^ -((v & 1) as i32)).to_le_bytes());
+        *slot = ((v >> 1) as i32) ^ -((v & 1) as i32);
     }
-    at == images.len() && out.len() % 4 == 0
+    at == images.len()
 }
 
 /// A Frame message's time, without decoding its arrays.
