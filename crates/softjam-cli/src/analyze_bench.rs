@@ -133,7 +133,7 @@ pub fn main(a: &Args) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("softjam-abench-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let path = dir.join("frames.mcap");
-    let header = softjam_schema::wire::RunHeader {
+    let header = softjam_core::RunHeader {
         dim: 2,
         n: a.n as u64,
         box_side: l,

@@ -3,7 +3,7 @@
 
 use anyhow::{bail, Context, Result};
 use softjam_record::{topics, RecordOptions, Recorder, Replay, ReplayError};
-use softjam_schema::wire;
+use softjam_core::RunHeader;
 use softjam_sim::{Plan, RunConfig, Schedule};
 use std::path::{Path, PathBuf};
 
@@ -11,7 +11,7 @@ pub use softjam_run::VERSION;
 pub const GIT_COMMIT: &str = env!("SOFTJAM_GIT_COMMIT");
 
 /// The header of a recording of this plan, naming this build's commit.
-pub fn run_header(plan: &Plan, box_side: f64, radii: &[f64], frames: &Schedule) -> wire::RunHeader {
+pub fn run_header(plan: &Plan, box_side: f64, radii: &[f64], frames: &Schedule) -> RunHeader {
     softjam_run::run_header(plan, box_side, radii, frames, GIT_COMMIT)
 }
 

@@ -4,6 +4,7 @@
 pub mod fields;
 pub mod frame;
 pub mod geometry;
+pub mod header;
 pub mod neighbour;
 pub mod pbc;
 pub mod potential;
@@ -14,6 +15,7 @@ pub mod tiles;
 
 pub use frame::Frame;
 pub use geometry::{box_length, species_radii, R_LARGE, R_SMALL};
+pub use header::RunHeader;
 pub use neighbour::{NeighbourError, VerletList};
 pub use pbc::PeriodicBox;
 pub use potential::{Harmonic, PairPotential};

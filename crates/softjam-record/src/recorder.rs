@@ -5,7 +5,8 @@ use crate::fail_stop::FailStop;
 use crate::{log_time, topics, RecordError};
 use mcap::records::{MessageHeader, Metadata};
 use prost::Message;
-use softjam_core::{Checkpoint, Diagnostics, Frame, Observer, ObserverError, TracerSample};
+use softjam_core::{Checkpoint, Diagnostics, Frame, Observer, ObserverError, RunHeader, TracerSample};
+use softjam_schema::header::header_to_wire;
 use softjam_schema::{convert, names, wire, FILE_DESCRIPTOR_SET};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -111,7 +112,7 @@ impl<const D: usize> Recorder<D> {
     /// Creates the file and writes the schemas, channels, the header message and metadata.
     pub fn create(
         path: &Path,
-        header: &wire::RunHeader,
+        header: &RunHeader,
         opts: &RecordOptions,
     ) -> Result<Self, RecordError> {
         let file = File::create(path).map_err(|source| RecordError::Io {
@@ -181,7 +182,7 @@ impl<const D: usize> Recorder<D> {
             log_time: t0,
             publish_time: t0,
         };
-        w.write_to_known_channel(&hdr, &header.encode_to_vec())
+        w.write_to_known_channel(&hdr, &header_to_wire(header).encode_to_vec())
             .map_err(mcap_err)?;
         // The header in a chunk of its own, on disk before anything else: a recording is
         // identifiable (and resumable from its configuration) from the moment it exists, even
@@ -318,7 +319,7 @@ impl<const D: usize> Observer<D> for Recorder<D> {
     }
 }
 
-fn header_metadata(h: &wire::RunHeader) -> BTreeMap<String, String> {
+fn header_metadata(h: &RunHeader) -> BTreeMap<String, String> {
     let mut m = BTreeMap::new();
     m.insert("format_version".into(), h.format_version.to_string());
     m.insert("softjam_version".into(), h.softjam_version.clone());

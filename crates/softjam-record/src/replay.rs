@@ -5,7 +5,8 @@
 use crate::records::{ChunkBuf, Data, Item, Records};
 use crate::topics;
 use prost::Message;
-use softjam_core::{Checkpoint, Diagnostics, Frame};
+use softjam_core::{Checkpoint, Diagnostics, Frame, RunHeader};
+use softjam_schema::header::header_from_wire;
 use softjam_schema::{convert, wire, WireError};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -70,7 +71,7 @@ pub struct Sample {
 
 /// What every reader relies on: a format this build reads, d = 2 or 3, a usable box, one finite positive radius per
 /// particle, tracer ids among the particles.
-fn check_header(h: &wire::RunHeader, path: &str) -> Result<(), ReplayError> {
+fn check_header(h: &RunHeader, path: &str) -> Result<(), ReplayError> {
     let bad = |field, value: String, allowed: String| ReplayError::BadHeader {
         path: path.to_string(),
         field,
@@ -203,7 +204,7 @@ const READ_AHEAD_FRAMES: usize = 2;
 pub struct Replay {
     path: PathBuf,
     map: Arc<Bytes>,
-    header: wire::RunHeader,
+    header: RunHeader,
     finished: bool,
 }
 
@@ -259,7 +260,7 @@ impl Replay {
         let mut r = Self {
             path: path.to_path_buf(),
             map: Arc::new(map),
-            header: wire::RunHeader::default(),
+            header: RunHeader::default(),
             finished,
         };
         let first = r
@@ -267,6 +268,7 @@ impl Replay {
             .find(|s| s.as_ref().map_or(true, |s| s.topic == topics::HEADER));
         let h = match first {
             Some(Ok(s)) => wire::RunHeader::decode(s.data.as_slice())
+                .map(header_from_wire)
                 .map_err(|e| r.decode_err(topics::HEADER, s.log_time, e))?,
             None => {
                 return Err(ReplayError::NoHeader {
@@ -291,7 +293,7 @@ impl Replay {
         &self.path
     }
 
-    pub fn header(&self) -> &wire::RunHeader {
+    pub fn header(&self) -> &RunHeader {
         &self.header
     }
 

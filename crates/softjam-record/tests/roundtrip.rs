@@ -1,6 +1,6 @@
 //! Write → read back → compare, one behaviour per test.
 
-use softjam_core::{Checkpoint, Diagnostics, Frame};
+use softjam_core::{Checkpoint, Diagnostics, Frame, RunHeader};
 use softjam_record::{Compression, RecordOptions, Recorder, Replay, ReplayError};
 use softjam_schema::wire;
 use std::path::PathBuf;
@@ -11,8 +11,8 @@ fn tmp(name: &str) -> PathBuf {
     d.join(name)
 }
 
-fn header(n: usize) -> wire::RunHeader {
-    wire::RunHeader {
+fn header(n: usize) -> RunHeader {
+    RunHeader {
         format_version: softjam_schema::FORMAT_VERSION,
         softjam_version: "test".into(),
         dim: 2,

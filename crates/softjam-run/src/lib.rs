@@ -4,7 +4,8 @@
 //! outputs; the Python package (`softjam.run`) adds a Ctrl-C check.
 
 use softjam_record::{Compression, RecordError, RecordOptions, Recorder};
-use softjam_schema::wire;
+use softjam_core::header::{RecordingSchedule, TracerWindow, Units};
+use softjam_core::RunHeader;
 use softjam_sim::init::{configuration, initial_system};
 use softjam_sim::run::Start;
 use softjam_sim::{
@@ -51,9 +52,9 @@ pub fn run_header(
     radii: &[f64],
     frames: &Schedule,
     git_commit: &str,
-) -> wire::RunHeader {
+) -> RunHeader {
     let c = &plan.config;
-    wire::RunHeader {
+    RunHeader {
         format_version: softjam_schema::FORMAT_VERSION,
         softjam_version: VERSION.into(),
         git_commit: git_commit.into(),
@@ -64,12 +65,12 @@ pub fn run_header(
         box_side,
         phi: softjam_core::geometry::packing_fraction(plan.dim, radii, box_side),
         radii: radii.to_vec(),
-        units: Some(wire::Units {
+        units: Some(Units {
             length: "small-particle radius R_s = 1".into(),
             time: "drag / modulus, zeta = G = 1".into(),
             energy: "pair energy (1 - r/D)^2, V per particle".into(),
         }),
-        schedule: Some(wire::RecordingSchedule {
+        schedule: Some(RecordingSchedule {
             frame_times: frames.times().to_vec(),
             diagnostics_every: c.record.diagnostics_every,
             tracers_every: if c.record.tracers.count > 0 {
@@ -82,7 +83,7 @@ pub fn run_header(
                 .tracers
                 .windows
                 .iter()
-                .map(|w| wire::Window {
+                .map(|w| TracerWindow {
                     t_start: w[0],
                     t_end: w[1],
                     every: c.record.tracers.every as f64,
