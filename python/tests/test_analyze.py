@@ -68,3 +68,12 @@ def test_bad_options_raise_with_the_field_named(rec2):
         softjam.analyze.correlate(rec, method="fft")
     with pytest.raises(softjam.SoftjamError, match="invalid `times` = 1000000000"):
         softjam.analyze.speeds(rec, times=[1e9])
+    # Each analysis names its own option for a time outside the recording.
+    with pytest.raises(softjam.SoftjamError, match="invalid `waiting` = 1000000000"):
+        softjam.analyze.msd(rec, waiting=[1e9])
+    with pytest.raises(softjam.SoftjamError, match="invalid `at` = 1000000000"):
+        softjam.analyze.intermittency(rec, at=1e9)
+    with pytest.raises(softjam.SoftjamError, match="invalid `to` = 1000000000"):
+        softjam.analyze.displacements(rec, from_=rec.times[0], to=1e9)
+    with pytest.raises(softjam.SoftjamError, match="invalid `from` = 1000000000"):
+        softjam.analyze.displacements(rec, from_=1e9, to=rec.times[-1])

@@ -162,7 +162,7 @@ pub fn speeds(rec: &Recording, o: &SpeedsOptions, sink: &mut dyn Sink) -> Result
     if !(o.width > 0.0) {
         return Err(invalid("width", o.width, "must be positive"));
     }
-    let job = rec.job("speeds", rec.select(&o.times)?, &[("width", o.width.to_string())])?;
+    let job = rec.job("speeds", rec.select(&o.times, "times")?, &[("width", o.width.to_string())])?;
     let mut c: (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<u64>, Vec<u64>) = Default::default();
     let mut each = |p: LogSpeedPdf, t: f64| {
         for k in 0..p.bins.len() {

@@ -34,7 +34,7 @@ pub fn fields(rec: &Recording, o: &FieldsOptions, sink: &mut dyn Sink) -> Result
     check_fraction(o.fraction)?;
     let job = rec.job(
         "fields",
-        rec.select(&o.times)?,
+        rec.select(&o.times, "times")?,
         &[
             ("fraction", o.fraction.to_string()),
             ("radius", o.radius.to_string()),
@@ -178,7 +178,7 @@ pub fn correlate(
     }
     let mut job = rec.job(
         "correlate",
-        rec.select(&o.times)?,
+        rec.select(&o.times, "times")?,
         &[
             ("r_max", o.r_max.to_string()),
             ("dr", o.dr.to_string()),

@@ -37,15 +37,8 @@ pub fn intermittency(
         return Err(invalid("width", o.width, "must be positive"));
     }
     let times = match o.at {
-        Some(t) => rec.select(&[t]).map_err(|e| match e {
-            AnalysisError::Invalid { value, allowed, .. } => AnalysisError::Invalid {
-                field: "at",
-                value,
-                allowed,
-            },
-            e => e,
-        })?,
-        None => rec.select(&[])?,
+        Some(t) => rec.select(&[t], "at")?,
+        None => rec.select(&[], "at")?,
     };
     let mut job = rec.job(
         "intermittency",

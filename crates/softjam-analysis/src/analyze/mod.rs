@@ -144,6 +144,8 @@ struct Scan {
     /// Why the readable part ends early, if it does.
     cut: Option<String>,
     messages: String,
+    /// The latest log time of any readable message, in simulated time.
+    t_last: f64,
 }
 
 impl Recording {
@@ -176,9 +178,11 @@ impl Recording {
             let mut h = blake3::Hasher::new();
             let mut frame_times = Vec::new();
             let mut cut = None;
+            let mut t_last = f64::NEG_INFINITY;
             for s in self.replay.samples()? {
                 match s {
                     Ok(s) => {
+                        t_last = t_last.max(s.log_time as f64 * 1e-9);
                         h.update(s.topic.as_bytes());
                         h.update(&s.log_time.to_le_bytes());
                         h.update(&s.sequence.to_le_bytes());
@@ -214,6 +218,7 @@ impl Recording {
                 frame_times,
                 cut,
                 messages: h.finalize().to_hex().to_string(),
+                t_last,
             });
         }
         self.scan
@@ -228,6 +233,11 @@ impl Recording {
     /// Times of the readable frames, in file order.
     pub fn frame_times(&self) -> Result<&[f64], AnalysisError> {
         Ok(&self.scan()?.frame_times)
+    }
+
+    /// The latest simulated time the readable part reaches (of any message).
+    pub fn t_last(&self) -> Result<f64, AnalysisError> {
+        Ok(self.scan()?.t_last)
     }
 
     /// True when the file was not finished or is cut short (this reads it through once).
@@ -286,9 +296,10 @@ impl Recording {
         })
     }
 
-    /// The recorded frames nearest the asked times (all frames when none are asked).
-    fn select(&self, asked: &[f64]) -> Result<Vec<f64>, AnalysisError> {
-        select_times(self.frame_times()?, asked)
+    /// The recorded frames nearest the asked times (all frames when none are asked); a time
+    /// outside the recording is an error naming the option `field`.
+    fn select(&self, asked: &[f64], field: &'static str) -> Result<Vec<f64>, AnalysisError> {
+        select_times(self.frame_times()?, asked, field)
     }
 }
 
@@ -332,7 +343,11 @@ impl Job<'_> {
 }
 
 /// Nearest recorded frame for each asked time; a time outside the recording is an error.
-fn select_times(recorded: &[f64], asked: &[f64]) -> Result<Vec<f64>, AnalysisError> {
+fn select_times(
+    recorded: &[f64],
+    asked: &[f64],
+    field: &'static str,
+) -> Result<Vec<f64>, AnalysisError> {
     if recorded.is_empty() {
         return Err(AnalysisError::Other(
             "the recording holds no frames (its [frames] schedule was empty)".into(),
@@ -345,7 +360,7 @@ fn select_times(recorded: &[f64], asked: &[f64]) -> Result<Vec<f64>, AnalysisErr
     let mut out = Vec::new();
     for &t in asked {
         if !(t >= lo * 0.999 - 1e-12 && t <= hi * 1.001 + 1e-12) {
-            return Err(invalid("times", t, format!("frames span t = {lo} .. {hi}")));
+            return Err(invalid(field, t, format!("frames span t = {lo} .. {hi}")));
         }
         let best = recorded
             .iter()
@@ -383,7 +398,7 @@ pub fn frame_fields<const D: usize>(
 /// (all frames when empty) where an analysis takes frames by time; msd and intermittency
 /// choose their own.
 pub fn all(rec: &Recording, times: &[f64], sink: &mut dyn Sink) -> Result<(), AnalysisError> {
-    let t_last = rec.replay.stats()?.t_last;
+    let t_last = rec.t_last()?;
     // The power law starts at t ≈ 10; a shorter recording is fitted over its last decade.
     let fit_min = if t_last > 100.0 { 10.0 } else { t_last / 10.0 };
     decay(

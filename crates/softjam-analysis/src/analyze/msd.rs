@@ -15,23 +15,16 @@ pub struct MsdOptions {
 
 /// Tables `msd` (per t_w and lag Δt, with the collapse variable Δt·√⟨v²⟩) and `msd_nu`.
 pub fn msd(rec: &Recording, o: &MsdOptions, sink: &mut dyn Sink) -> Result<(), AnalysisError> {
-    let all = rec.select(&[])?;
+    let all = rec.select(&[], "times")?;
     let job = rec.job("msd", all.clone(), &[("waiting", format!("{:?}", o.waiting))])?;
     let waiting = if o.waiting.is_empty() {
         let decades: Vec<f64> = (-2..=8)
             .map(|e| 10f64.powi(e))
             .filter(|t| *t >= all[0] && *t < all[all.len() - 1])
             .collect();
-        select_times(&all, &decades)?
+        select_times(&all, &decades, "waiting")?
     } else {
-        select_times(&all, &o.waiting).map_err(|e| match e {
-            AnalysisError::Invalid { value, allowed, .. } => AnalysisError::Invalid {
-                field: "waiting",
-                value,
-                allowed,
-            },
-            e => e,
-        })?
+        select_times(&all, &o.waiting, "waiting")?
     };
     if waiting.is_empty() || all.len() < 2 {
         return Err(AnalysisError::Other(format!(
@@ -100,9 +93,13 @@ pub fn displacements(
     o: &DisplacementOptions,
     sink: &mut dyn Sink,
 ) -> Result<(), AnalysisError> {
+    let mut times = rec.select(&[o.from], "from")?;
+    times.extend(rec.select(&[o.to], "to")?);
+    times.sort_by(f64::total_cmp);
+    times.dedup();
     let job = rec.job(
         "displacements",
-        rec.select(&[o.from, o.to])?,
+        times,
         &[
             ("from", o.from.to_string()),
             ("to", o.to.to_string()),
