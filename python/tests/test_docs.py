@@ -27,3 +27,23 @@ def test_python_docs_run(rec2, tmp_path):
     assert scope["tables"]["decay_fits"].height == 2
     assert scope["f"].positions.shape == (2048, 2)
     assert scope["summary"]["reason"] == "ReachedEnd"
+
+
+def test_the_benchmark_scripts_of_docs_performance_run(rec2):
+    """The two Python benchmarks that docs/performance.md quotes, once on a small recording
+    (freud is left out: it is installed for the benchmark only)."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ)
+    read = subprocess.run(
+        [sys.executable, str(ROOT / "bench/python_read.py"), str(rec2), "--rounds", "1"],
+        check=True, capture_output=True, text=True, env=env,
+    ).stdout
+    assert re.search(r"softjam is [0-9.]+x faster than mcap", read), read
+    cor = subprocess.run(
+        [sys.executable, str(ROOT / "bench/python_correlate.py"), str(rec2), "--rounds", "1",
+         "--no-freud"],
+        check=True, capture_output=True, text=True, env=env,
+    ).stdout
+    assert re.search(r"python takes [0-9.]+x the command line's time", cor), cor
