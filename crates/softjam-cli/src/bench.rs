@@ -271,6 +271,9 @@ pub struct DragRow {
     /// Seconds per step over the solvent drag's at the same N and threads.
     pub cost_vs_solvent: f64,
     pub cg_iterations_per_step: f64,
+    /// Timed steps whose solve met the tolerance within `max_iterations` (the others stop
+    /// there, and the step goes on with that iterate).
+    pub converged_steps: usize,
     pub state_bytes_per_particle: f64,
 }
 
@@ -299,13 +302,16 @@ fn drag_row(
         }));
         // One step first, so that the timed ones start warm (the solver's rows are built).
         sys.forces_and_advance(DT)?;
-        let mut iterations = 0u64;
+        let (mut iterations, mut converged) = (0u64, 0usize);
         let t0 = Instant::now();
         for _ in 0..steps {
             sys.forces_and_advance(DT)?;
-            if let Some((s, _)) = sys.drag_solve() {
-                anyhow::ensure!(s.converged, "the DPD solve did not converge: {s:?}");
-                iterations += u64::from(s.iterations);
+            match sys.drag_solve() {
+                Some((s, _)) => {
+                    iterations += u64::from(s.iterations);
+                    converged += usize::from(s.converged);
+                }
+                None => converged += 1,
             }
         }
         let s_per_step = t0.elapsed().as_secs_f64() / steps as f64;
@@ -318,6 +324,7 @@ fn drag_row(
             particle_steps_per_s: n as f64 / s_per_step,
             cost_vs_solvent: solvent_s.map_or(1.0, |s| s_per_step / s),
             cg_iterations_per_step: iterations as f64 / steps as f64,
+            converged_steps: converged,
             state_bytes_per_particle: sys.bytes() as f64 / n as f64,
         })
     })
@@ -344,8 +351,8 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
     let steps = args.steps.min(20);
     if !args.json {
         println!(
-            "{:<6} {:>8} {:>7} {:<18} {:>14} {:>10} {:>12} {:>10}",
-            "drag", "N", "threads", "kind", "part-steps/s", "cost", "CG it/step", "state B/N"
+            "{:<6} {:>8} {:>7} {:<18} {:>14} {:>10} {:>12} {:>10} {:>10}",
+            "drag", "N", "threads", "kind", "part-steps/s", "cost", "CG it/step", "converged", "state B/N"
         );
     }
     for n in sizes.into_iter().filter(|&n| args.n.is_none_or(|m| m == n)) {
@@ -361,7 +368,7 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
                     println!("{}", serde_json::to_string(&r)?);
                 } else {
                     println!(
-                        "{:<6} {:>8} {:>7} {:<18} {:>14.3e} {:>9.1}x {:>12.1} {:>10.1}",
+                        "{:<6} {:>8} {:>7} {:<18} {:>14.3e} {:>9.1}x {:>12.1} {:>10} {:>10.1}",
                         r.protocol,
                         r.n,
                         r.threads,
@@ -369,6 +376,7 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
                         r.particle_steps_per_s,
                         r.cost_vs_solvent,
                         r.cg_iterations_per_step,
+                        format!("{}/{}", r.converged_steps, r.steps),
                         r.state_bytes_per_particle
                     );
                 }
