@@ -43,6 +43,10 @@ pub struct BenchArgs {
     /// `aging`: the end time (default 10^4).
     #[arg(long)]
     pub t_end: Option<f64>,
+    /// `drag`: the background drags ζ₀ of the DPD rows (ζ₀ = 0, the hardest, takes hours
+    /// at N = 2^18).
+    #[arg(long, value_delimiter = ',', default_value = "0.1,0.01,0")]
+    pub zeta0: Vec<f64>,
 }
 
 #[derive(Serialize, Debug, Clone)]
@@ -343,6 +347,9 @@ fn default_dpd() -> softjam_sim::dpd::Params {
 }
 
 fn drag_table(args: &BenchArgs) -> Result<()> {
+    if let Some(z) = args.zeta0.iter().find(|z| !(z.is_finite() && **z >= 0.0)) {
+        anyhow::bail!("invalid `--zeta0` = {z}: every background drag must be finite and ≥ 0");
+    }
     let sizes: Vec<usize> = if args.quick {
         vec![1 << 12]
     } else {
@@ -360,7 +367,7 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
             let solvent = drag_row(n, th, None, args.steps, None)?;
             let base = n as f64 / solvent.particle_steps_per_s;
             let mut rows = vec![solvent];
-            for zeta0 in [0.1, 0.01, 0.0] {
+            for &zeta0 in &args.zeta0 {
                 rows.push(drag_row(n, th, Some(zeta0), steps, Some(base))?);
             }
             for r in rows {
