@@ -263,14 +263,11 @@ impl<'a> Records<'a> {
         }
     }
 
-    /// The chunk record at `at` decompressed ahead, if it was.
+    /// The chunk record at `at` decompressed ahead, if it was (the reader reaches chunks in
+    /// the order they were started).
     fn take_ahead(&mut self, at: usize) -> Option<Result<Vec<u8>, String>> {
-        while self.ahead.front().is_some_and(|(a, _)| *a < at) {
-            self.ahead.pop_front();
-        }
-        match self.ahead.front() {
-            Some((a, _)) if *a == at => {}
-            _ => return None,
+        if !self.ahead.front().is_some_and(|(a, _)| *a == at) {
+            return None;
         }
         let (_, job) = self.ahead.pop_front()?;
         Some(job.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
@@ -326,7 +323,11 @@ impl<'a> Records<'a> {
                     let done_ahead = self.take_ahead(record_at);
                     self.read_ahead();
                     let opened = match done_ahead {
-                        Some(records) => self.use_chunk(body, records),
+                        Some(records) => records.and_then(|records| {
+                            let head = chunk_head(body, false)?;
+                            self.use_chunk(head.records, records);
+                            Ok(())
+                        }),
                         None => self.open_chunk(body, false),
                     };
                     if let Err(e) = opened {
@@ -375,25 +376,24 @@ impl<'a> Records<'a> {
         }
         self.chunk = Chunk::File(&[]);
         let records = inflate(&head, self.spare_buffer(), partial)?;
-        self.use_chunk(body, Ok(records))
+        self.use_chunk(head.records, records);
+        Ok(())
     }
 
     fn spare_buffer(&self) -> Option<Vec<u8>> {
         self.spare.lock().ok()?.pop()
     }
 
-    /// Makes a decompressed chunk the current one and lets its compressed bytes go.
-    fn use_chunk(&mut self, body: &'a [u8], records: Result<Vec<u8>, String>) -> Result<(), String> {
-        let records = records?;
-        let head = chunk_head(body, true)?;
-        let at = head.records.as_ptr() as usize - self.file.as_ptr() as usize;
-        (self.release)(at, head.records.len());
+    /// Makes a decompressed chunk the current one and lets its `compressed` bytes (a slice
+    /// of the file) go.
+    fn use_chunk(&mut self, compressed: &[u8], records: Vec<u8>) {
+        let at = compressed.as_ptr() as usize - self.file.as_ptr() as usize;
+        (self.release)(at, compressed.len());
         self.chunk = Chunk::Owned(Arc::new(ChunkBuf {
             bytes: records,
             pool: Arc::downgrade(&self.spare),
         }));
         self.pos = 0;
-        Ok(())
     }
 
     /// Splits off the next record of the current chunk; `None` for one that is neither a
