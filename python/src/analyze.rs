@@ -8,13 +8,15 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use softjam_analysis::analyze::{
     self as lib, CorrelateOptions, DecayOptions, DisplacementOptions, FieldsOptions,
-    IntermittencyOptions, MsdOptions, PairCounting, Recording as Rec, Sink, SpeedsOptions,
-    Tables,
+    IntermittencyOptions, MsdOptions, PairCounting, Recording as Rec, Sink, SpeedsOptions, Tables,
 };
 use softjam_analysis::AnalysisError;
 
 /// (tables as [(name, stream, meta)], notes) for the Python side.
-type Out = (Vec<(String, ArrowStream, Vec<(String, String)>)>, Vec<String>);
+type Out = (
+    Vec<(String, ArrowStream, Vec<(String, String)>)>,
+    Vec<String>,
+);
 
 fn run(
     py: Python<'_>,
@@ -22,9 +24,7 @@ fn run(
     f: impl FnOnce(&Rec, &mut dyn Sink) -> Result<(), AnalysisError> + Send,
 ) -> PyResult<Out> {
     let r = rec.inner.clone();
-    let t = py
-        .detach(move || Tables::of(|s| f(&r, s)))
-        .map_err(error)?;
+    let t = py.detach(move || Tables::of(|s| f(&r, s))).map_err(error)?;
     Ok((
         t.tables
             .into_iter()
@@ -36,7 +36,12 @@ fn run(
 
 #[pyfunction]
 #[pyo3(signature = (rec, *, fit_min = None, fit_max = None))]
-pub fn decay(py: Python<'_>, rec: &Recording, fit_min: Option<f64>, fit_max: Option<f64>) -> PyResult<Out> {
+pub fn decay(
+    py: Python<'_>,
+    rec: &Recording,
+    fit_min: Option<f64>,
+    fit_max: Option<f64>,
+) -> PyResult<Out> {
     let d = DecayOptions::default();
     let o = DecayOptions {
         fit_min: fit_min.unwrap_or(d.fit_min),
@@ -47,7 +52,12 @@ pub fn decay(py: Python<'_>, rec: &Recording, fit_min: Option<f64>, fit_max: Opt
 
 #[pyfunction]
 #[pyo3(signature = (rec, *, times = None, width = None))]
-pub fn speeds(py: Python<'_>, rec: &Recording, times: Option<Vec<f64>>, width: Option<f64>) -> PyResult<Out> {
+pub fn speeds(
+    py: Python<'_>,
+    rec: &Recording,
+    times: Option<Vec<f64>>,
+    width: Option<f64>,
+) -> PyResult<Out> {
     let d = SpeedsOptions::default();
     let o = SpeedsOptions {
         times: times.unwrap_or(d.times),
@@ -175,13 +185,20 @@ pub fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let f = |v: f64| -> PyResult<Py<PyAny>> { Ok(v.into_pyobject(py)?.into_any().unbind()) };
     let empty = || -> Py<PyAny> { PyList::empty(py).into_any().unbind() };
     let dd = DecayOptions::default();
-    put("decay", vec![("fit_min", f(dd.fit_min)?), ("fit_max", o(dd.fit_max)?)])?;
+    put(
+        "decay",
+        vec![("fit_min", f(dd.fit_min)?), ("fit_max", o(dd.fit_max)?)],
+    )?;
     let sp = SpeedsOptions::default();
     put("speeds", vec![("times", empty()), ("width", f(sp.width)?)])?;
     let fi = FieldsOptions::default();
     put(
         "fields",
-        vec![("times", empty()), ("fraction", f(fi.fraction)?), ("radius", f(fi.radius)?)],
+        vec![
+            ("times", empty()),
+            ("fraction", f(fi.fraction)?),
+            ("radius", f(fi.radius)?),
+        ],
     )?;
     let c = CorrelateOptions::default();
     put(
@@ -195,7 +212,10 @@ pub fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
             ("radius", f(c.radius)?),
             ("fit_min", o(c.fit_min)?),
             ("fit_max", o(c.fit_max)?),
-            ("method", c.method.name().into_pyobject(py)?.into_any().unbind()),
+            (
+                "method",
+                c.method.name().into_pyobject(py)?.into_any().unbind(),
+            ),
         ],
     )?;
     put("msd", vec![("waiting", empty())])?;
@@ -203,7 +223,11 @@ pub fn defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let i = IntermittencyOptions::default();
     put(
         "intermittency",
-        vec![("at", o(i.at)?), ("width", f(i.width)?), ("radius", f(i.radius)?)],
+        vec![
+            ("at", o(i.at)?),
+            ("width", f(i.width)?),
+            ("radius", f(i.radius)?),
+        ],
     )?;
     put("all", vec![("times", empty())])?;
     Ok(d)

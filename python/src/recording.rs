@@ -4,6 +4,7 @@
 
 use crate::arrow::ArrowStream;
 use crate::error;
+use crate::view::View;
 use polars::prelude::{Column, DataFrame};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
@@ -11,7 +12,6 @@ use softjam_analysis::analyze::Recording as Rec;
 use softjam_core::Frame;
 use softjam_record::{RawMessage, ReplayError};
 use softjam_schema::fast_frame::{frame_from_bytes, images_into, packed_frame, PackedVelocities};
-use crate::view::View;
 use std::any::Any;
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -21,7 +21,10 @@ pub struct Recording {
     pub inner: Arc<Rec>,
 }
 
-fn flat<T: Copy + Send + Sync + 'static, const D: usize>(rows: &[[T; D]], typestr: &'static str) -> View {
+fn flat<T: Copy + Send + Sync + 'static, const D: usize>(
+    rows: &[[T; D]],
+    typestr: &'static str,
+) -> View {
     View::owned(rows.iter().flatten().copied().collect::<Vec<T>>(), typestr)
 }
 
@@ -206,7 +209,11 @@ fn tracers<const D: usize>(rec: &Rec) -> Result<DataFrame, String> {
     let (mut t, mut step, mut id) = (Vec::new(), Vec::new(), Vec::new());
     let mut x: Vec<Vec<f64>> = vec![Vec::new(); D];
     let mut v: Vec<Vec<f64>> = vec![Vec::new(); D];
-    for s in rec.replay().tracer_samples::<D>().map_err(|e| e.to_string())? {
+    for s in rec
+        .replay()
+        .tracer_samples::<D>()
+        .map_err(|e| e.to_string())?
+    {
         let s = match s {
             Ok(s) => s,
             Err(ReplayError::Truncated { .. }) if rec.allow_truncated() => break,
@@ -269,8 +276,8 @@ impl Frames {
     /// Waits for the next frame's chunk with the GIL released (it is decompressed ahead on
     /// other threads), then shapes the frame.
     fn __next__<'py>(&mut self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
-        self.cell.with_dependent_mut(|rec, it| {
-            match py.detach(|| it.next()) {
+        self.cell
+            .with_dependent_mut(|rec, it| match py.detach(|| it.next()) {
                 None => Ok(None),
                 Some(Ok(m)) => match rec.dim() {
                     2 => message_tuple::<2>(py, &m, rec).map(Some),
@@ -278,8 +285,7 @@ impl Frames {
                 },
                 Some(Err(ReplayError::Truncated { .. })) if rec.allow_truncated() => Ok(None),
                 Some(Err(e)) => Err(error(e)),
-            }
-        })
+            })
     }
 }
 

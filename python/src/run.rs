@@ -29,7 +29,11 @@ fn to_toml(v: &Bound<'_, PyAny>, key: &str) -> PyResult<toml::Value> {
             let k: String = k
                 .extract()
                 .map_err(|_| error(format!("the keys of `{key}` must be strings")))?;
-            let path = if key.is_empty() { k.clone() } else { format!("{key}.{k}") };
+            let path = if key.is_empty() {
+                k.clone()
+            } else {
+                format!("{key}.{k}")
+            };
             t.insert(k, to_toml(&x, &path)?);
         }
         Ok(toml::Value::Table(t))

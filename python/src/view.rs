@@ -17,7 +17,11 @@ pub struct View {
 
 impl View {
     /// `len` elements of `typestr` at `bytes`, which `owner` keeps alive and unchanged.
-    pub fn borrowed(owner: Box<dyn Any + Send + Sync>, bytes: &[u8], typestr: &'static str) -> Self {
+    pub fn borrowed(
+        owner: Box<dyn Any + Send + Sync>,
+        bytes: &[u8],
+        typestr: &'static str,
+    ) -> Self {
         let width = typestr[2..].parse::<usize>().expect("typestr like <f8");
         debug_assert_eq!(bytes.len() % width, 0);
         Self {

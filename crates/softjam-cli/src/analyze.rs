@@ -127,7 +127,11 @@ pub struct DecayArgs {
 }
 
 pub fn decay(a: &DecayArgs) -> Result<()> {
-    refuse_times(&a.common, "decay", "none: its rows are the diagnostics of every step")?;
+    refuse_times(
+        &a.common,
+        "decay",
+        "none: its rows are the diagnostics of every step",
+    )?;
     let o = DecayOptions {
         fit_min: a.fit_min,
         fit_max: a.fit_max,

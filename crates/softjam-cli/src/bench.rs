@@ -359,7 +359,15 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
     if !args.json {
         println!(
             "{:<6} {:>8} {:>7} {:<18} {:>14} {:>10} {:>12} {:>10} {:>10}",
-            "drag", "N", "threads", "kind", "part-steps/s", "cost", "CG it/step", "converged", "state B/N"
+            "drag",
+            "N",
+            "threads",
+            "kind",
+            "part-steps/s",
+            "cost",
+            "CG it/step",
+            "converged",
+            "state B/N"
         );
     }
     for n in sizes.into_iter().filter(|&n| args.n.is_none_or(|m| m == n)) {

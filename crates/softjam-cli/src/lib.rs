@@ -8,6 +8,7 @@ pub mod bench_aging;
 pub mod pipeline;
 pub mod progress;
 pub mod recording;
+pub mod report;
 pub mod simulate;
 pub mod slurm;
 pub mod viewer;

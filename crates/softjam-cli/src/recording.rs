@@ -2,8 +2,8 @@
 //! size estimate of `--dry-run`.
 
 use anyhow::{bail, Context, Result};
-use softjam_record::{topics, RecordOptions, Recorder, Replay, ReplayError};
 use softjam_core::RunHeader;
+use softjam_record::{topics, RecordOptions, Recorder, Replay, ReplayError};
 use softjam_sim::{Plan, RunConfig, Schedule};
 use std::path::{Path, PathBuf};
 

@@ -387,6 +387,12 @@ fn a_run_killed_again_and_again_resumes_to_the_uninterrupted_recording() {
         child.kill().expect("SIGKILL");
         let _ = child.wait();
         kills += 1;
+        if !b.exists() {
+            // Killed before its header reached the disk: the recording is only ever created
+            // with its header in it, so there is nothing to resume, and `run` starts again.
+            started = false;
+            continue;
+        }
         // Every third kill, also kill a `recover` of the partial file part-way: it writes a
         // file of its own and must leave the one being resumed as it was.
         if kills % 3 == 0 {

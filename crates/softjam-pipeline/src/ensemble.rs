@@ -438,7 +438,10 @@ mod tests {
         let cg = df.column("cg").expect("cg");
         assert_eq!(cg.null_count(), 2);
         assert_eq!(cg.u32().expect("u32").get(2), Some(7));
-        assert_eq!(df.column("t").expect("t").f64().expect("f64").get(2), Some(3.0));
+        assert_eq!(
+            df.column("t").expect("t").f64().expect("f64").get(2),
+            Some(3.0)
+        );
     }
 
     #[test]

@@ -150,228 +150,227 @@ fn lock_out(out: &Path) -> Result<std::fs::File, ExecuteError> {
 impl Executor<'_> {
     /// Executes `plan` into `out`: what is cached is skipped, the rest done in order.
     pub fn run(&self, plan: &Plan, out: &Path, opt: RunOptions) -> Result<(), ExecuteError> {
-    let say = self.say;
-    let d = Dirs {
-        runs: out.join("runs"),
-        tables: out.join("tables"),
-        figures: out.join("figures"),
-    };
-    let dry_run = opt.dry_run;
-    let done_run = |r: &RunItem| d.run(&r.key).exists();
-    let done_analysis = |k: &str| d.table(k).join("DONE").exists();
-    let done_figure = |f: &FigureItem| {
-        std::fs::read_to_string(d.figure(&f.spec.name).with_extension("key"))
-            .is_ok_and(|k| k == f.key)
-    };
-    if dry_run {
-        say(&format!("pipeline {} → {}", plan.name, out.display()));
-        for r in &plan.runs {
-            say(&format!(
-                "run       {:<16} {:<28} {}",
-                r.key,
-                r.label,
-                if done_run(r) { "cached" } else { "to do" }
-            ));
-        }
-        for a in &plan.analyses {
-            say(&format!(
-                "analysis  {:<16} {:<28} {}",
-                a.key,
-                format!("{} of {}", a.spec.kind, a.run_key),
-                if done_analysis(&a.key) {
-                    "cached"
-                } else {
-                    "to do"
-                }
-            ));
-        }
-        for f in &plan.figures {
-            say(&format!(
-                "figure    {:<16} {:<28} {}",
-                f.key,
-                f.spec.name,
-                if done_figure(f) { "cached" } else { "to do" }
-            ));
-        }
-        return Ok(());
-    }
-    for p in [&d.runs, &d.tables, &d.figures] {
-        std::fs::create_dir_all(p).map_err(io(format!("cannot create {}", p.display())))?;
-    }
-    // Slurm's --only-run tasks share the folder by design; a whole pipeline holds it.
-    let _lock = match opt.only_run {
-        None => Some(lock_out(out)?),
-        Some(_) => None,
-    };
-    let mut wall: BTreeMap<String, f64> = previous_walls(&out.join("manifest.json"));
-    // Runs: as many at once as there are cores, each with an equal share of threads.
-    if let Some(k) = opt.only_run {
-        let r = plan.runs.get(k).ok_or_else(|| {
-            ExecuteError::Plan(format!(
-                "--only-run {k}: the plan has runs 0..={} only",
-                plan.runs.len().saturating_sub(1)
-            ))
-        })?;
-        if done_run(r) {
-            say(&format!("run {} ({}) is cached", r.label, r.key));
-        } else {
-            let threads = opt.threads.unwrap_or(0);
-            self.one_run(&d, r, threads)?;
-            say(&format!("run {} ({}) finished", r.label, r.key));
-        }
-        return Ok(());
-    }
-    let todo: Vec<&RunItem> = plan.runs.iter().filter(|r| !done_run(r)).collect();
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let slots = todo.len().clamp(1, cores);
-    let threads = opt.threads.unwrap_or((cores / slots).max(1));
-    let queue = Mutex::new(todo.iter().enumerate().collect::<Vec<_>>());
-    let results: Mutex<Vec<Result<(String, f64), ExecuteError>>> = Mutex::new(Vec::new());
-    let total = todo.len();
-    std::thread::scope(|s| {
-        for _ in 0..slots {
-            s.spawn(|| loop {
-                // A poisoned lock still holds a whole Vec (push and pop do not unwind halfway).
-                let next = queue.lock().unwrap_or_else(|p| p.into_inner()).pop();
-                let Some((k, r)) = next else { break };
+        let say = self.say;
+        let d = Dirs {
+            runs: out.join("runs"),
+            tables: out.join("tables"),
+            figures: out.join("figures"),
+        };
+        let dry_run = opt.dry_run;
+        let done_run = |r: &RunItem| d.run(&r.key).exists();
+        let done_analysis = |k: &str| d.table(k).join("DONE").exists();
+        let done_figure = |f: &FigureItem| {
+            std::fs::read_to_string(d.figure(&f.spec.name).with_extension("key"))
+                .is_ok_and(|k| k == f.key)
+        };
+        if dry_run {
+            say(&format!("pipeline {} → {}", plan.name, out.display()));
+            for r in &plan.runs {
                 say(&format!(
-                    "run {}/{total} {} ({}) started, {threads} threads",
-                    k + 1,
+                    "run       {:<16} {:<28} {}",
+                    r.key,
                     r.label,
-                    r.key
+                    if done_run(r) { "cached" } else { "to do" }
                 ));
-                let t0 = Instant::now();
-                let res = self
-                    .one_run(&d, r, threads)
-                    .map(|()| (r.key.clone(), t0.elapsed().as_secs_f64()));
-                if res.is_ok() {
+            }
+            for a in &plan.analyses {
+                say(&format!(
+                    "analysis  {:<16} {:<28} {}",
+                    a.key,
+                    format!("{} of {}", a.spec.kind, a.run_key),
+                    if done_analysis(&a.key) {
+                        "cached"
+                    } else {
+                        "to do"
+                    }
+                ));
+            }
+            for f in &plan.figures {
+                say(&format!(
+                    "figure    {:<16} {:<28} {}",
+                    f.key,
+                    f.spec.name,
+                    if done_figure(f) { "cached" } else { "to do" }
+                ));
+            }
+            return Ok(());
+        }
+        for p in [&d.runs, &d.tables, &d.figures] {
+            std::fs::create_dir_all(p).map_err(io(format!("cannot create {}", p.display())))?;
+        }
+        // Slurm's --only-run tasks share the folder by design; a whole pipeline holds it.
+        let _lock = match opt.only_run {
+            None => Some(lock_out(out)?),
+            Some(_) => None,
+        };
+        let mut wall: BTreeMap<String, f64> = previous_walls(&out.join("manifest.json"));
+        // Runs: as many at once as there are cores, each with an equal share of threads.
+        if let Some(k) = opt.only_run {
+            let r = plan.runs.get(k).ok_or_else(|| {
+                ExecuteError::Plan(format!(
+                    "--only-run {k}: the plan has runs 0..={} only",
+                    plan.runs.len().saturating_sub(1)
+                ))
+            })?;
+            if done_run(r) {
+                say(&format!("run {} ({}) is cached", r.label, r.key));
+            } else {
+                let threads = opt.threads.unwrap_or(0);
+                self.one_run(&d, r, threads)?;
+                say(&format!("run {} ({}) finished", r.label, r.key));
+            }
+            return Ok(());
+        }
+        let todo: Vec<&RunItem> = plan.runs.iter().filter(|r| !done_run(r)).collect();
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let slots = todo.len().clamp(1, cores);
+        let threads = opt.threads.unwrap_or((cores / slots).max(1));
+        let queue = Mutex::new(todo.iter().enumerate().collect::<Vec<_>>());
+        let results: Mutex<Vec<Result<(String, f64), ExecuteError>>> = Mutex::new(Vec::new());
+        let total = todo.len();
+        std::thread::scope(|s| {
+            for _ in 0..slots {
+                s.spawn(|| loop {
+                    // A poisoned lock still holds a whole Vec (push and pop do not unwind halfway).
+                    let next = queue.lock().unwrap_or_else(|p| p.into_inner()).pop();
+                    let Some((k, r)) = next else { break };
                     say(&format!(
-                        "run {}/{total} {} finished in {:.1} s",
+                        "run {}/{total} {} ({}) started, {threads} threads",
                         k + 1,
                         r.label,
-                        t0.elapsed().as_secs_f64()
+                        r.key
                     ));
-                }
-                results.lock().unwrap_or_else(|p| p.into_inner()).push(res);
-            });
+                    let t0 = Instant::now();
+                    let res = self
+                        .one_run(&d, r, threads)
+                        .map(|()| (r.key.clone(), t0.elapsed().as_secs_f64()));
+                    if res.is_ok() {
+                        say(&format!(
+                            "run {}/{total} {} finished in {:.1} s",
+                            k + 1,
+                            r.label,
+                            t0.elapsed().as_secs_f64()
+                        ));
+                    }
+                    results.lock().unwrap_or_else(|p| p.into_inner()).push(res);
+                });
+            }
+        });
+        let results = results.into_inner().unwrap_or_else(|p| p.into_inner());
+        if results.len() != total {
+            return Err(ExecuteError::Plan(format!(
+                "only {} of the {total} runs reported back (a run thread stopped early)",
+                results.len()
+            )));
         }
-    });
-    let results = results.into_inner().unwrap_or_else(|p| p.into_inner());
-    if results.len() != total {
-        return Err(ExecuteError::Plan(format!(
-            "only {} of the {total} runs reported back (a run thread stopped early)",
-            results.len()
-        )));
-    }
-    for r in results {
-        let (k, w) = r?;
-        wall.insert(k, w);
-    }
-    // A run simulated now (its recording was missing) invalidates the tables made from the old
-    // one, whatever their DONE marks say.
-    let fresh: std::collections::BTreeSet<&str> = todo.iter().map(|r| r.key.as_str()).collect();
-    let stale = |a: &&AnalysisItem| {
-        !done_analysis(&a.key) || fresh.contains(a.run_key.as_str())
-    };
-    for a in plan.analyses.iter().filter(stale) {
-        let t0 = Instant::now();
-        let dir = d.table(&a.key);
-        let _ = std::fs::remove_dir_all(&dir);
-        let mut c = Command::new(&self.analyze);
-        c.arg(&a.spec.kind)
-            .arg(d.run(&a.run_key))
-            .arg("--out")
-            .arg(&dir)
-            .args(&a.spec.args);
-        exec(
-            c,
-            &format!("softjam-analyze {} of run {}", a.spec.kind, a.run_key),
-        )?;
-        std::fs::write(dir.join("DONE"), &a.key)
-            .map_err(io(format!("cannot write {}", dir.join("DONE").display())))?;
-        wall.insert(a.key.clone(), t0.elapsed().as_secs_f64());
-        say(&format!(
-            "analysis {} of {} done in {:.1} s",
-            a.spec.kind,
-            a.run_key,
-            t0.elapsed().as_secs_f64()
-        ));
-    }
-    for f in plan.figures.iter().filter(|f| !done_figure(f)) {
-        let t0 = Instant::now();
-        draw(&d, f)?;
-        let key = d.figure(&f.spec.name).with_extension("key");
-        std::fs::write(&key, &f.key).map_err(io(format!("cannot write {}", key.display())))?;
-        wall.insert(f.key.clone(), t0.elapsed().as_secs_f64());
-        say(&format!(
-            "figure {} (and .png) written",
-            d.figure(&f.spec.name).display()
-        ));
-    }
-    // Tables across runs, rebuilt from the cached per-run ones every time (cheap, and the same
-    // bytes when nothing changed).
-    let combined = crate::ensemble::combine(plan, |k| d.table(k), &d.tables)?;
-    if !combined.is_empty() {
-        crate::ensemble::ensemble(
-            plan,
-            |k| d.table(k),
-            &d.tables,
-            plan.ensemble.t_ref,
-            plan.ensemble.reference.as_deref(),
-        )?;
-        say(&format!(
+        for r in results {
+            let (k, w) = r?;
+            wall.insert(k, w);
+        }
+        // A run simulated now (its recording was missing) invalidates the tables made from the old
+        // one, whatever their DONE marks say.
+        let fresh: std::collections::BTreeSet<&str> = todo.iter().map(|r| r.key.as_str()).collect();
+        let stale =
+            |a: &&AnalysisItem| !done_analysis(&a.key) || fresh.contains(a.run_key.as_str());
+        for a in plan.analyses.iter().filter(stale) {
+            let t0 = Instant::now();
+            let dir = d.table(&a.key);
+            let _ = std::fs::remove_dir_all(&dir);
+            let mut c = Command::new(&self.analyze);
+            c.arg(&a.spec.kind)
+                .arg(d.run(&a.run_key))
+                .arg("--out")
+                .arg(&dir)
+                .args(&a.spec.args);
+            exec(
+                c,
+                &format!("softjam-analyze {} of run {}", a.spec.kind, a.run_key),
+            )?;
+            std::fs::write(dir.join("DONE"), &a.key)
+                .map_err(io(format!("cannot write {}", dir.join("DONE").display())))?;
+            wall.insert(a.key.clone(), t0.elapsed().as_secs_f64());
+            say(&format!(
+                "analysis {} of {} done in {:.1} s",
+                a.spec.kind,
+                a.run_key,
+                t0.elapsed().as_secs_f64()
+            ));
+        }
+        for f in plan.figures.iter().filter(|f| !done_figure(f)) {
+            let t0 = Instant::now();
+            draw(&d, f)?;
+            let key = d.figure(&f.spec.name).with_extension("key");
+            std::fs::write(&key, &f.key).map_err(io(format!("cannot write {}", key.display())))?;
+            wall.insert(f.key.clone(), t0.elapsed().as_secs_f64());
+            say(&format!(
+                "figure {} (and .png) written",
+                d.figure(&f.spec.name).display()
+            ));
+        }
+        // Tables across runs, rebuilt from the cached per-run ones every time (cheap, and the same
+        // bytes when nothing changed).
+        let combined = crate::ensemble::combine(plan, |k| d.table(k), &d.tables)?;
+        if !combined.is_empty() {
+            crate::ensemble::ensemble(
+                plan,
+                |k| d.table(k),
+                &d.tables,
+                plan.ensemble.t_ref,
+                plan.ensemble.reference.as_deref(),
+            )?;
+            say(&format!(
             "combined tables: {} in {}, with ensemble.parquet/.csv (mean ± standard error over seeds)",
             combined.len(),
             d.tables.display()
         ));
+        }
+        write_run_index(&d.runs.join("index.csv"), plan)?;
+        write_manifest(&out.join("manifest.json"), plan, &d, &wall)?;
+        say(&format!("manifest {}", out.join("manifest.json").display()));
+        Ok(())
     }
-    write_run_index(&d.runs.join("index.csv"), plan)?;
-    write_manifest(&out.join("manifest.json"), plan, &d, &wall)?;
-    say(&format!("manifest {}", out.join("manifest.json").display()));
-    Ok(())
-}
 
     fn one_run(&self, d: &Dirs, r: &RunItem, threads: usize) -> Result<(), ExecuteError> {
-    let sim = &self.sim;
-    let cfg = d.runs.join(format!("{}.toml", r.key));
-    let text = r
-        .config
-        .to_toml()
-        .map_err(|e| ExecuteError::Plan(format!("run {} ({}): {e}", r.label, r.key)))?;
-    std::fs::write(&cfg, text).map_err(io(format!("cannot write {}", cfg.display())))?;
-    let partial = d.runs.join(format!("{}.mcap.partial", r.key));
-    // A run an earlier execution left unfinished (killed, or the session ended) continues
-    // from its last checkpoint, with the same bits as an uninterrupted run; one that cannot
-    // be resumed is started again.
-    if partial.exists() {
-        let mut c = Command::new(sim);
-        c.args(["resume", "--quiet", "--threads", &threads.to_string()])
-            .arg(&partial);
-        match exec(c, &format!("resume of run {} ({})", r.label, r.key)) {
-            Ok(()) => {
-                return std::fs::rename(&partial, d.run(&r.key))
-                    .map_err(io(format!("cannot rename {}", partial.display())));
-            }
-            Err(e) => {
-                (self.warn)(&format!("{e}\nstarting run {} ({}) again", r.label, r.key));
-                let _ = std::fs::remove_file(&partial);
+        let sim = &self.sim;
+        let cfg = d.runs.join(format!("{}.toml", r.key));
+        let text = r
+            .config
+            .to_toml()
+            .map_err(|e| ExecuteError::Plan(format!("run {} ({}): {e}", r.label, r.key)))?;
+        std::fs::write(&cfg, text).map_err(io(format!("cannot write {}", cfg.display())))?;
+        let partial = d.runs.join(format!("{}.mcap.partial", r.key));
+        // A run an earlier execution left unfinished (killed, or the session ended) continues
+        // from its last checkpoint, with the same bits as an uninterrupted run; one that cannot
+        // be resumed is started again.
+        if partial.exists() {
+            let mut c = Command::new(sim);
+            c.args(["resume", "--quiet", "--threads", &threads.to_string()])
+                .arg(&partial);
+            match exec(c, &format!("resume of run {} ({})", r.label, r.key)) {
+                Ok(()) => {
+                    return std::fs::rename(&partial, d.run(&r.key))
+                        .map_err(io(format!("cannot rename {}", partial.display())));
+                }
+                Err(e) => {
+                    (self.warn)(&format!("{e}\nstarting run {} ({}) again", r.label, r.key));
+                    let _ = std::fs::remove_file(&partial);
+                }
             }
         }
-    }
-    let mut c = Command::new(sim);
-    c.args([
-        "run",
-        "--quiet",
-        "--threads",
-        &threads.to_string(),
-        "--config",
-    ])
-    .arg(&cfg)
-    .arg("--out")
-    .arg(&partial);
-    exec(c, &format!("run {} ({})", r.label, r.key))?;
-    std::fs::rename(&partial, d.run(&r.key))
-        .map_err(io(format!("cannot rename {}", partial.display())))
+        let mut c = Command::new(sim);
+        c.args([
+            "run",
+            "--quiet",
+            "--threads",
+            &threads.to_string(),
+            "--config",
+        ])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&partial);
+        exec(c, &format!("run {} ({})", r.label, r.key))?;
+        std::fs::rename(&partial, d.run(&r.key))
+            .map_err(io(format!("cannot rename {}", partial.display())))
     }
 }
 
@@ -437,4 +436,3 @@ fn write_manifest(
         .map_err(|e| ExecuteError::Plan(format!("manifest: {e}")))?;
     std::fs::write(p, text).map_err(io(format!("cannot write {}", p.display())))
 }
-

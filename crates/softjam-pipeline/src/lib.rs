@@ -3,8 +3,8 @@
 //! what it depends on, so a second execution redoes only what changed.
 
 pub mod ensemble;
-pub mod execute;
 pub mod ensemble_figures;
+pub mod execute;
 pub mod figure;
 pub mod figures;
 pub mod plan;

@@ -5,7 +5,9 @@ use crate::fail_stop::FailStop;
 use crate::{log_time, topics, RecordError};
 use mcap::records::{MessageHeader, Metadata};
 use prost::Message;
-use softjam_core::{Checkpoint, Diagnostics, Frame, Observer, ObserverError, RunHeader, TracerSample};
+use softjam_core::{
+    Checkpoint, Diagnostics, Frame, Observer, ObserverError, RunHeader, TracerSample,
+};
 use softjam_schema::header::header_to_wire;
 use softjam_schema::{convert, names, wire, FILE_DESCRIPTOR_SET};
 use std::collections::BTreeMap;
@@ -108,6 +110,98 @@ pub struct Recorder<const D: usize> {
     path: PathBuf,
 }
 
+/// `dir/.name.PID.creating` (hidden, and unique to this process) when `path` is new or a
+/// regular file; `None` for anything else that exists there.
+fn staging_path(path: &Path) -> Option<PathBuf> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if !m.file_type().is_file() => return None,
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return None,
+        _ => {}
+    }
+    let name = path.file_name()?.to_string_lossy().into_owned();
+    Some(path.with_file_name(format!(".{name}.{}.creating", std::process::id())))
+}
+
+type Writer = mcap::Writer<FailStop<BufWriter<File>>>;
+
+/// The schemas, channels, metadata and header message, flushed to the file.
+fn start(
+    sink: FailStop<BufWriter<File>>,
+    path: &Path,
+    header: &RunHeader,
+    opts: &RecordOptions,
+) -> Result<(Writer, BTreeMap<String, u16>), RecordError> {
+    let compression = match opts.compression {
+        Compression::Zstd => Some(mcap::Compression::Zstd),
+        Compression::Lz4 => Some(mcap::Compression::Lz4),
+        Compression::None => None,
+    };
+    let p = path.display().to_string();
+    let mcap_err = |source| RecordError::Mcap {
+        path: p.clone(),
+        source,
+    };
+    let mut w = mcap::WriteOptions::new()
+        .compression(compression)
+        .chunk_size(Some(opts.chunk_size))
+        // Compress on the recorder thread alone: extra zstd workers would take cores from
+        // the simulation.
+        .compression_threads(0)
+        // Level 1: positions are nearly incompressible, and higher levels only cost time.
+        .compression_level(1)
+        .library(format!("softjam {}", header.softjam_version))
+        .create(sink)
+        .map_err(mcap_err)?;
+    let mut channels = BTreeMap::new();
+    for (topic, schema) in [
+        (topics::HEADER, names::HEADER),
+        (topics::DIAGNOSTICS, names::DIAGNOSTICS),
+        (topics::FRAMES, names::FRAME),
+        (topics::TRACERS, names::TRACERS),
+        (topics::CHECKPOINTS, names::CHECKPOINT),
+    ] {
+        let sid = w
+            .add_schema(schema, "protobuf", FILE_DESCRIPTOR_SET)
+            .map_err(mcap_err)?;
+        let cid = w
+            .add_channel(sid, topic, "protobuf", &BTreeMap::new())
+            .map_err(mcap_err)?;
+        channels.insert(topic.to_string(), cid);
+    }
+    if opts.point_cloud {
+        let sid = w
+            .add_schema(
+                names::POINT_CLOUD,
+                "protobuf",
+                softjam_schema::FOXGLOVE_POINTCLOUD_FDS,
+            )
+            .map_err(mcap_err)?;
+        let cid = w
+            .add_channel(sid, topics::PARTICLES, "protobuf", &BTreeMap::new())
+            .map_err(mcap_err)?;
+        channels.insert(topics::PARTICLES.to_string(), cid);
+    }
+    w.write_metadata(&Metadata {
+        name: topics::HEADER_METADATA.into(),
+        metadata: header_metadata(header),
+    })
+    .map_err(mcap_err)?;
+    let t0 = log_time(header.t_start);
+    let hdr = MessageHeader {
+        channel_id: channels[topics::HEADER],
+        sequence: 0,
+        log_time: t0,
+        publish_time: t0,
+    };
+    w.write_to_known_channel(&hdr, &header_to_wire(header).encode_to_vec())
+        .map_err(mcap_err)?;
+    // The header in a chunk of its own, on disk before anything else: a recording is
+    // identifiable (and resumable from its configuration) from the moment it exists, even
+    // when the disk fills before the first frame's chunk closes.
+    w.flush().map_err(mcap_err)?;
+    Ok((w, channels))
+}
+
 impl<const D: usize> Recorder<D> {
     /// Creates the file and writes the schemas, channels, the header message and metadata.
     pub fn create(
@@ -115,79 +209,30 @@ impl<const D: usize> Recorder<D> {
         header: &RunHeader,
         opts: &RecordOptions,
     ) -> Result<Self, RecordError> {
-        let file = File::create(path).map_err(|source| RecordError::Io {
+        // Written under a hidden name and renamed once the header is on disk, so a file at
+        // `path` always holds a run header: a run killed in its first milliseconds leaves
+        // nothing to resume rather than an empty file that `resume` cannot read. Only for a
+        // regular file: a device, a pipe or a symlink is written in place, never replaced.
+        let staging = staging_path(path);
+        let io_err = |source| RecordError::Io {
             path: path.display().to_string(),
             source,
-        })?;
+        };
+        let file = File::create(staging.as_deref().unwrap_or(path)).map_err(io_err)?;
         let (sink, failed) = FailStop::new(BufWriter::with_capacity(1 << 20, file));
-        let compression = match opts.compression {
-            Compression::Zstd => Some(mcap::Compression::Zstd),
-            Compression::Lz4 => Some(mcap::Compression::Lz4),
-            Compression::None => None,
+        let started = start(sink, path, header, opts).and_then(|x| match &staging {
+            Some(s) => std::fs::rename(s, path).map_err(io_err).map(|()| x),
+            None => Ok(x),
+        });
+        let (w, channels) = match started {
+            Ok(x) => x,
+            Err(e) => {
+                if let Some(s) = &staging {
+                    let _ = std::fs::remove_file(s);
+                }
+                return Err(e);
+            }
         };
-        let p = path.display().to_string();
-        let mcap_err = |source| RecordError::Mcap {
-            path: p.clone(),
-            source,
-        };
-        let mut w = mcap::WriteOptions::new()
-            .compression(compression)
-            .chunk_size(Some(opts.chunk_size))
-            // Compress on the recorder thread alone: extra zstd workers would take cores from
-            // the simulation.
-            .compression_threads(0)
-            // Level 1: positions are nearly incompressible, and higher levels only cost time.
-            .compression_level(1)
-            .library(format!("softjam {}", header.softjam_version))
-            .create(sink)
-            .map_err(mcap_err)?;
-        let mut channels = BTreeMap::new();
-        for (topic, schema) in [
-            (topics::HEADER, names::HEADER),
-            (topics::DIAGNOSTICS, names::DIAGNOSTICS),
-            (topics::FRAMES, names::FRAME),
-            (topics::TRACERS, names::TRACERS),
-            (topics::CHECKPOINTS, names::CHECKPOINT),
-        ] {
-            let sid = w
-                .add_schema(schema, "protobuf", FILE_DESCRIPTOR_SET)
-                .map_err(mcap_err)?;
-            let cid = w
-                .add_channel(sid, topic, "protobuf", &BTreeMap::new())
-                .map_err(mcap_err)?;
-            channels.insert(topic.to_string(), cid);
-        }
-        if opts.point_cloud {
-            let sid = w
-                .add_schema(
-                    names::POINT_CLOUD,
-                    "protobuf",
-                    softjam_schema::FOXGLOVE_POINTCLOUD_FDS,
-                )
-                .map_err(mcap_err)?;
-            let cid = w
-                .add_channel(sid, topics::PARTICLES, "protobuf", &BTreeMap::new())
-                .map_err(mcap_err)?;
-            channels.insert(topics::PARTICLES.to_string(), cid);
-        }
-        w.write_metadata(&Metadata {
-            name: topics::HEADER_METADATA.into(),
-            metadata: header_metadata(header),
-        })
-        .map_err(mcap_err)?;
-        let t0 = log_time(header.t_start);
-        let hdr = MessageHeader {
-            channel_id: channels[topics::HEADER],
-            sequence: 0,
-            log_time: t0,
-            publish_time: t0,
-        };
-        w.write_to_known_channel(&hdr, &header_to_wire(header).encode_to_vec())
-            .map_err(mcap_err)?;
-        // The header in a chunk of its own, on disk before anything else: a recording is
-        // identifiable (and resumable from its configuration) from the moment it exists, even
-        // when the disk fills before the first frame's chunk closes.
-        w.flush().map_err(mcap_err)?;
         let (tx, rx) = sync_channel(4096);
         let frames: Throttle = Arc::new((Mutex::new(0), Condvar::new()));
         let ctx = Thread {
@@ -337,7 +382,7 @@ fn header_metadata(h: &RunHeader) -> BTreeMap<String, String> {
 }
 
 struct Thread {
-    w: Option<mcap::Writer<FailStop<BufWriter<File>>>>,
+    w: Option<Writer>,
     channels: BTreeMap<String, u16>,
     path: PathBuf,
     opts: RecordOptions,

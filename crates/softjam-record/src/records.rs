@@ -237,10 +237,14 @@ impl<'a> Records<'a> {
     /// Stops at anything that is not a whole record: the reader reaches it in order and
     /// reports it there.
     fn read_ahead(&mut self) {
-        let Some((source, depth)) = &self.source else { return };
+        let Some((source, depth)) = &self.source else {
+            return;
+        };
         self.scan = self.scan.max(self.at);
         while self.ahead.len() < *depth && self.scan < self.file.len() {
-            let Ok((op, body)) = split(self.file, self.scan) else { return };
+            let Ok((op, body)) = split(self.file, self.scan) else {
+                return;
+            };
             let at = self.scan;
             self.scan = body.end;
             match op {
@@ -248,7 +252,9 @@ impl<'a> Records<'a> {
                 OP_CHUNK => {}
                 _ => continue,
             }
-            let Ok(head) = chunk_head(&self.file[body.clone()], false) else { return };
+            let Ok(head) = chunk_head(&self.file[body.clone()], false) else {
+                return;
+            };
             if head.compression.is_empty() || head.size < AHEAD_MIN_BYTES {
                 continue;
             }

@@ -570,7 +570,10 @@ fn frames_decompressed_ahead_read_back_in_order() {
             .frame_messages()
             .collect::<Result<_, _>>()
             .expect("messages");
-        assert!(held.iter().all(|m| m.len() > 1 << 20), "chunks too small to be read ahead");
+        assert!(
+            held.iter().all(|m| m.len() > 1 << 20),
+            "chunks too small to be read ahead"
+        );
         let decoded: Vec<Frame<2>> = held.iter().map(decode).collect();
         assert_eq!(decoded, written, "{c:?}: every message held");
         drop(held);
@@ -582,7 +585,11 @@ fn frames_decompressed_ahead_read_back_in_order() {
             assert_eq!(one_by_one, written, "{c:?}: buffers reused");
         }
         assert_eq!(
-            replay.frames::<2>().expect("frames").collect::<Result<Vec<_>, _>>().expect("typed"),
+            replay
+                .frames::<2>()
+                .expect("frames")
+                .collect::<Result<Vec<_>, _>>()
+                .expect("typed"),
             written
         );
         // Corrupt the fourth frame's chunk: three frames, then the reason.
@@ -609,4 +616,51 @@ fn frames_decompressed_ahead_read_back_in_order() {
             got[3].as_ref().err()
         );
     }
+}
+
+/// The file appears at its path only once its header is on disk (it is written under a hidden
+/// name and renamed), so a run killed in its first moments never leaves an unreadable file.
+#[test]
+fn a_new_recording_appears_with_its_header_and_leaves_no_staging_file() {
+    let dir = tmp("staging");
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("new.mcap");
+    let r = Recorder::<2>::create(&path, &header(4), &RecordOptions::default()).expect("create");
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .expect("list")
+        .map(|e| e.expect("entry").file_name())
+        .collect();
+    assert_eq!(
+        names,
+        ["new.mcap"],
+        "only the recording, under its own name"
+    );
+    let h = Replay::open(&path)
+        .expect("readable while running")
+        .header()
+        .clone();
+    assert_eq!(h.n, 4);
+    r.finish().expect("finish");
+    let e = Recorder::<2>::create(
+        &dir.join("no/such/dir.mcap"),
+        &header(4),
+        &RecordOptions::default(),
+    )
+    .err()
+    .expect("a missing folder is an error");
+    assert!(e.to_string().contains("no/such/dir.mcap"), "{e}");
+    assert_eq!(
+        std::fs::read_dir(&dir).expect("list").count(),
+        1,
+        "nothing left behind"
+    );
+    // A symlink is written through, never replaced by a file of its own.
+    let target = dir.join("target.mcap");
+    let link = dir.join("link.mcap");
+    std::os::unix::fs::symlink(&target, &link).expect("symlink");
+    let r = Recorder::<2>::create(&link, &header(4), &RecordOptions::default()).expect("create");
+    r.finish().expect("finish");
+    let m = std::fs::symlink_metadata(&link).expect("stat");
+    assert!(m.file_type().is_symlink(), "the link is still a link");
+    assert_eq!(Replay::open(&target).expect("target").header().n, 4);
 }

@@ -3,9 +3,9 @@
 //! outputs attached. `softjam-sim` adds its progress bar, CSV and Rerun mirror as further
 //! outputs; the Python package (`softjam.run`) adds a Ctrl-C check.
 
-use softjam_record::{Compression, RecordError, RecordOptions, Recorder};
 use softjam_core::header::{RecordingSchedule, TracerWindow, Units};
 use softjam_core::RunHeader;
+use softjam_record::{Compression, RecordError, RecordOptions, Recorder};
 use softjam_sim::init::{configuration, initial_system};
 use softjam_sim::run::Start;
 use softjam_sim::{
@@ -163,7 +163,11 @@ pub fn prepare<const D: usize>(
     let recorder = match mcap {
         Some(p) => {
             let header = run_header(plan, conf.box_side, &conf.radii, &schedule, git_commit);
-            Some(Recorder::<D>::create(p, &header, &record_options(&plan.config))?)
+            Some(Recorder::<D>::create(
+                p,
+                &header,
+                &record_options(&plan.config),
+            )?)
         }
         None => None,
     };

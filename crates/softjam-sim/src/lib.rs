@@ -12,8 +12,8 @@ pub mod schedule;
 pub mod system;
 
 pub use config::{
-    ChunkCompression, ConfigError, DragKind, ErrorNorm, InitKind, IntegratorKind, Plan,
-    RunConfig, TimeStep, VelocityPrecision,
+    ChunkCompression, ConfigError, DragKind, ErrorNorm, InitKind, IntegratorKind, Plan, RunConfig,
+    TimeStep, VelocityPrecision,
 };
 pub use run::{run, Diagnostics, Observer, ObserverError, RunSummary, SimError, StopReason};
 pub use schedule::Schedule;

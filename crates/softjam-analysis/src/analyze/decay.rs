@@ -158,11 +158,19 @@ impl Default for SpeedsOptions {
 }
 
 /// Table `speeds`: the pdf of log10 |v| per frame, also against its mode.
-pub fn speeds(rec: &Recording, o: &SpeedsOptions, sink: &mut dyn Sink) -> Result<(), AnalysisError> {
+pub fn speeds(
+    rec: &Recording,
+    o: &SpeedsOptions,
+    sink: &mut dyn Sink,
+) -> Result<(), AnalysisError> {
     if !(o.width > 0.0) {
         return Err(invalid("width", o.width, "must be positive"));
     }
-    let job = rec.job("speeds", rec.select(&o.times, "times")?, &[("width", o.width.to_string())])?;
+    let job = rec.job(
+        "speeds",
+        rec.select(&o.times, "times")?,
+        &[("width", o.width.to_string())],
+    )?;
     let mut c: (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>, Vec<u64>, Vec<u64>) = Default::default();
     let mut each = |p: LogSpeedPdf, t: f64| {
         for k in 0..p.bins.len() {

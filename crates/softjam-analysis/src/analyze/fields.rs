@@ -30,7 +30,11 @@ impl Default for FieldsOptions {
 }
 
 /// Table `fields`: a row per (frame, particle), handed to the sink one frame at a time.
-pub fn fields(rec: &Recording, o: &FieldsOptions, sink: &mut dyn Sink) -> Result<(), AnalysisError> {
+pub fn fields(
+    rec: &Recording,
+    o: &FieldsOptions,
+    sink: &mut dyn Sink,
+) -> Result<(), AnalysisError> {
     check_fraction(o.fraction)?;
     let job = rec.job(
         "fields",
@@ -190,7 +194,11 @@ pub fn correlate(
     )?;
     let l = rec.box_side();
     if o.r_max >= 0.5 * l {
-        return Err(invalid("r_max", o.r_max, format!("must be below L/2 = {}", 0.5 * l)));
+        return Err(invalid(
+            "r_max",
+            o.r_max,
+            format!("must be below L/2 = {}", 0.5 * l),
+        ));
     }
     // What `auto` resolves to goes into every table's metadata.
     let h = rec.replay.header();

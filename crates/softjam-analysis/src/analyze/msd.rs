@@ -16,7 +16,11 @@ pub struct MsdOptions {
 /// Tables `msd` (per t_w and lag Δt, with the collapse variable Δt·√⟨v²⟩) and `msd_nu`.
 pub fn msd(rec: &Recording, o: &MsdOptions, sink: &mut dyn Sink) -> Result<(), AnalysisError> {
     let all = rec.select(&[], "times")?;
-    let job = rec.job("msd", all.clone(), &[("waiting", format!("{:?}", o.waiting))])?;
+    let job = rec.job(
+        "msd",
+        all.clone(),
+        &[("waiting", format!("{:?}", o.waiting))],
+    )?;
     let waiting = if o.waiting.is_empty() {
         let decades: Vec<f64> = (-2..=8)
             .map(|e| 10f64.powi(e))

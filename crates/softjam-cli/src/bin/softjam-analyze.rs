@@ -65,7 +65,10 @@ fn main() -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("softjam-analyze: error: {e:#}");
+            eprintln!(
+                "softjam-analyze: error: {}",
+                softjam_cli::report::error_chain(&e)
+            );
             ExitCode::from(2)
         }
     }

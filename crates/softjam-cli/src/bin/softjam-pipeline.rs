@@ -81,7 +81,10 @@ fn main() -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("softjam-pipeline: error: {e:#}");
+            eprintln!(
+                "softjam-pipeline: error: {}",
+                softjam_cli::report::error_chain(&e)
+            );
             ExitCode::from(2)
         }
     }

@@ -75,7 +75,10 @@ fn main() -> ExitCode {
     match real_main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("softjam-sim: error: {e:#}");
+            eprintln!(
+                "softjam-sim: error: {}",
+                softjam_cli::report::error_chain(&e)
+            );
             ExitCode::from(2)
         }
     }

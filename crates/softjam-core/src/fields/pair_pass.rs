@@ -273,7 +273,11 @@ pub(super) fn image_masks<const D: usize>(
 }
 
 /// 1/D_ij for every pair of the half list, in pair-id order.
-pub(super) fn fill_inverse_diameters<const D: usize>(radii: &[f64], list: &VerletList<D>, out: &mut Vec<f64>) {
+pub(super) fn fill_inverse_diameters<const D: usize>(
+    radii: &[f64],
+    list: &VerletList<D>,
+    out: &mut Vec<f64>,
+) {
     crate::fill_exact(out, list.half_pairs(), 0.0);
     let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
     out.par_chunks_mut(BLOCK * 64)

@@ -3,9 +3,9 @@
 
 use super::{Grid, NeighbourError, VerletList, CHUNK, GENERATIONS};
 use crate::tiles::Tiles;
-use std::sync::OnceLock;
 use crate::{PeriodicBox, Vector};
 use rayon::prelude::*;
+use std::sync::OnceLock;
 
 impl<const D: usize> VerletList<D> {
     /// Builds the list of pairs with r < R_i + R_j + skin.

@@ -26,8 +26,8 @@ mod grid;
 mod query;
 
 pub use grid::cell_order;
-pub use query::{brute_force, RadiusQuery};
 use grid::{key_starts, stable_order, Grid};
+pub use query::{brute_force, RadiusQuery};
 
 /// A Verlet list in compressed rows, each unordered pair once: each pair under one of its
 /// particles (the later one inside a cell, the one in the backward cell across cells), in the

@@ -152,7 +152,10 @@ mod tests {
             .expect("write");
         assert_eq!(fit_exponent(&p, "alpha", "v_rms"), None);
         assert_eq!(fit_exponent(&p, "alpha", "minus_dV_dt"), Some(1.85));
-        assert_eq!(fit_exponent(&dir.join("absent.parquet"), "alpha", "v_rms"), None);
+        assert_eq!(
+            fit_exponent(&dir.join("absent.parquet"), "alpha", "v_rms"),
+            None
+        );
         std::fs::remove_dir_all(&dir).ok();
     }
 }

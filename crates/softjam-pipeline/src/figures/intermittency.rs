@@ -5,7 +5,12 @@ use super::*;
 
 /// A few tracers' D² and |dV_i/dt| over time, and the joint histogram of log|dV/dt| against
 /// log D² as contours.
-pub(super) fn intermittency(stem: &Path, sig: &Path, hist: &Path, label: &str) -> Result<(), FigureError> {
+pub(super) fn intermittency(
+    stem: &Path,
+    sig: &Path,
+    hist: &Path,
+    label: &str,
+) -> Result<(), FigureError> {
     let c = read(sig, &["t", "id", "D2", "dV_i_dt"])?;
     let mut ids: Vec<f64> = c[1].clone();
     ids.sort_by(f64::total_cmp);
@@ -121,7 +126,11 @@ pub(super) fn contours(area: &Area, h: &[Vec<f64>]) -> Result<(), FigureError> {
     // The axes span the bins that hold all but 0.05 % of the particles on either side of each
     // axis: a few far outliers (D² of a particle that just lost its contacts) would otherwise
     // leave most of the panel empty.
-    let (i0, i1) = bulk(&(0..nx).map(|i| f.iter().map(|r| r[i]).sum()).collect::<Vec<f64>>());
+    let (i0, i1) = bulk(
+        &(0..nx)
+            .map(|i| f.iter().map(|r| r[i]).sum())
+            .collect::<Vec<f64>>(),
+    );
     let (j0, j1) = bulk(&f.iter().map(|r| r.iter().sum()).collect::<Vec<f64>>());
     let (x, y): (Vec<f64>, Vec<f64>) = (x[i0..=i1].to_vec(), y[j0..=j1].to_vec());
     let f: Vec<Vec<f64>> = f[j0..=j1].iter().map(|r| r[i0..=i1].to_vec()).collect();

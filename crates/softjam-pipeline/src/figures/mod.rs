@@ -125,12 +125,12 @@ fn decay(stem: &Path, runs: &[(String, PathBuf)]) -> Result<(), FigureError> {
     let mut v = Vec::new();
     let mut e = Vec::new();
     for (label, dir) in runs {
-        let name = |quantity: &str| {
-            match fit_exponent(&dir.join("decay_fits.parquet"), "alpha", quantity) {
+        let name =
+            |quantity: &str| match fit_exponent(&dir.join("decay_fits.parquet"), "alpha", quantity)
+            {
                 Some(a) => format!("{label} (α = {a:.3})"),
                 None => label.clone(),
-            }
-        };
+            };
         for (_, s) in columns(&dir.join("decay.parquet"), "t", "v_rms", None)? {
             v.push((name("v_rms"), thin(&s, 40.0)));
         }

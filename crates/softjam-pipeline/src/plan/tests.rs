@@ -72,9 +72,7 @@ fn variants_set_their_keys_and_label_their_runs() {
 
 #[test]
 fn bad_pipelines_name_the_field() {
-    assert!(
-        Pipeline::from_toml("version = 1\nname = \"x\"\n[run]\nn = 64\nbogus = 1\n").is_err()
-    );
+    assert!(Pipeline::from_toml("version = 1\nname = \"x\"\n[run]\nn = 64\nbogus = 1\n").is_err());
     let e = Pipeline::from_toml(&P.replace(
         "kind = \"decay\"\n[[figure]]",
         "kind = \"nope\"\n[[figure]]",

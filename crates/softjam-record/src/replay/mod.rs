@@ -321,10 +321,12 @@ impl Replay {
         ReplayError,
     > {
         self.check_dim::<D>()?;
-        Ok(self.raw(|t| t == topics::TRACERS, READ_AHEAD).map(move |m| {
-            let (_, h, data) = m?;
-            self.decode_tracers::<D>(&data, h.log_time)
-        }))
+        Ok(self
+            .raw(|t| t == topics::TRACERS, READ_AHEAD)
+            .map(move |m| {
+                let (_, h, data) = m?;
+                self.decode_tracers::<D>(&data, h.log_time)
+            }))
     }
 
     /// The frame whose time is nearest t.
@@ -360,7 +362,12 @@ impl Replay {
     /// the last item is an error if the file is cut short.
     pub fn frame_messages(&self) -> impl Iterator<Item = Result<RawMessage<'_>, ReplayError>> + '_ {
         self.raw(|t| t == topics::FRAMES, READ_AHEAD_FRAMES)
-            .map(|m| m.map(|(_, h, data)| RawMessage { log_time: h.log_time, data }))
+            .map(|m| {
+                m.map(|(_, h, data)| RawMessage {
+                    log_time: h.log_time,
+                    data,
+                })
+            })
     }
 
     /// One /frames message into a `Frame` (softjam_schema::fast_frame).

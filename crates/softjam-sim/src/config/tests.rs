@@ -16,8 +16,10 @@ fn an_unwritable_configuration_is_an_error() {
 
 #[test]
 fn record_formats_are_typed_and_written_as_before() {
-    let c = RunConfig::from_toml("version = 1\n[record]\ncompression = \"lz4\"\nvelocities = \"f32\"\n")
-        .expect("parses");
+    let c = RunConfig::from_toml(
+        "version = 1\n[record]\ncompression = \"lz4\"\nvelocities = \"f32\"\n",
+    )
+    .expect("parses");
     assert_eq!(c.record.compression, ChunkCompression::Lz4);
     assert_eq!(c.record.velocities, VelocityPrecision::F32);
     // The same text as when these were strings, so headers and run keys are unchanged.
@@ -27,14 +29,16 @@ fn record_formats_are_typed_and_written_as_before() {
     let e = RunConfig::from_toml("version = 1\n[record]\ncompression = \"gzip\"\n")
         .expect_err("unknown compression")
         .to_string();
-    assert!(e.contains("compression") && e.contains("`zstd`, `lz4`"), "{e}");
+    assert!(
+        e.contains("compression") && e.contains("`zstd`, `lz4`"),
+        "{e}"
+    );
 }
 
 #[test]
 fn defaults_validate_and_round_trip() {
     let c = RunConfig::default();
-    let back =
-        RunConfig::from_toml(&c.to_toml().expect("writable")).expect("own output parses");
+    let back = RunConfig::from_toml(&c.to_toml().expect("writable")).expect("own output parses");
     assert_eq!(back, c);
     assert!(c.validate().is_ok());
 }
