@@ -7,6 +7,7 @@ pub mod geometry;
 pub mod header;
 pub mod neighbour;
 pub mod pbc;
+pub mod phases;
 pub mod potential;
 pub mod record_types;
 pub mod rng;

@@ -3,6 +3,7 @@
 use crate::{PairPotential, PeriodicBox, Vector, VerletList};
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::{Mutex, OnceLock};
 
 mod pair_pass;
 use pair_pass::*;
@@ -54,6 +55,9 @@ pub struct PairScratch<const D: usize> {
     derived_from: Option<u64>,
     /// Every block takes the minimum image in every component (the reference for tests).
     full_image: bool,
+    /// The positions before the last [`force_pass_and_move`] (it writes the moved ones here
+    /// and swaps): contents unused, kept to avoid allocating per step.
+    spare: Vec<Vector<D>>,
 }
 
 impl<const D: usize> Clone for PairScratch<D> {
@@ -68,6 +72,7 @@ impl<const D: usize> Clone for PairScratch<D> {
             image_at: self.image_at.clone(),
             derived_from: self.derived_from,
             full_image: self.full_image,
+            spare: Vec::new(),
         }
     }
 }
@@ -87,6 +92,7 @@ impl<const D: usize> PairScratch<D> {
             + self.inv_d.capacity() * 8
             + self.image.capacity()
             + self.image_at.capacity() * 4
+            + self.spare.capacity() * 8 * D
     }
 
     /// A scratch whose force pass takes the minimum image of every pair in every component:
@@ -98,12 +104,13 @@ impl<const D: usize> PairScratch<D> {
         }
     }
 
-    /// Forgets what was derived from a list build (kept: the buffer of the sums, which a
-    /// rebuild does not change in size).
+    /// Forgets what was derived from a list build, and the spare positions (kept: the buffer
+    /// of the sums, which a rebuild does not change in size).
     pub fn invalidate(&mut self) {
         self.inv_d = Vec::new();
         self.image = Vec::new();
         self.image_at = Vec::new();
+        self.spare = Vec::new();
         self.derived_from = None;
     }
 }
@@ -129,18 +136,33 @@ pub fn force_pass<const D: usize, P: PairPotential>(
     forces: &mut [Vector<D>],
     scratch: &mut PairScratch<D>,
 ) -> ForceSums {
-    let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
-    let acc = &scratch.acc;
-    let particle_sums: Vec<ParticleSums> = forces
-        .par_chunks_mut(CHUNK)
-        .zip(acc.par_chunks(CHUNK))
-        .map(|(out, acc)| {
-            let change2 = take_forces(acc, out);
-            let (f2sum, f2max) = force_sums(out);
-            (f2sum, f2max, change2, Moved::default())
-        })
-        .collect();
-    combine(&pair_sums, &particle_sums)
+    let chunks: Vec<Mutex<&mut [Vector<D>]>> = forces.chunks_mut(CHUNK).map(Mutex::new).collect();
+    let particle_sums: Vec<OnceLock<ParticleSums>> =
+        chunks.iter().map(|_| OnceLock::new()).collect();
+    let sweep = |c: usize, acc: &[[AtomicU64; D]]| {
+        let mut out = chunks[c].lock().expect("one claim per chunk");
+        let change2 = take_forces(&acc[c * CHUNK..], &mut out);
+        let (f2sum, f2max) = force_sums(&out);
+        let _ = particle_sums[c].set((f2sum, f2max, change2, Moved::default()));
+    };
+    let pair_sums = pair_pass(
+        pot,
+        pos,
+        radii,
+        list,
+        bx,
+        scratch,
+        Some((chunks.len(), &sweep)),
+    );
+    combine(&pair_sums, &taken(particle_sums))
+}
+
+/// The outputs of a sweep, every one of which was set, in chunk order.
+fn taken<T>(slots: Vec<OnceLock<T>>) -> Vec<T> {
+    slots
+        .into_iter()
+        .map(|s| s.into_inner().expect("every chunk ran"))
+        .collect()
 }
 
 /// Per chunk: Σ |F_i|², max |F_i|², max |ΔF_i|², the displacements.
@@ -161,7 +183,7 @@ pub fn pair_terms<const D: usize, P: PairPotential>(
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
 ) -> PairTotals {
-    PairTotals(pair_pass(pot, pos, radii, list, bx, scratch))
+    PairTotals(pair_pass(pot, pos, radii, list, bx, scratch, None))
 }
 
 /// [`pair_terms`], and in the same pass per particle Σ_j 4/D_ij² over its contacts, to be
@@ -184,7 +206,7 @@ pub fn pair_terms_with_stiffness<const D: usize, P: PairPotential>(
     bound: bool,
 ) -> PairTotals {
     PairTotals(pair_pass_with::<D, P, true>(
-        pot, pos, radii, list, bx, scratch, probe, bound,
+        pot, pos, radii, list, bx, scratch, probe, bound, None,
     ))
 }
 
@@ -294,7 +316,7 @@ pub struct Move<'a, const D: usize> {
 #[allow(clippy::too_many_arguments)]
 pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     pot: &P,
-    pos: &mut [Vector<D>],
+    pos: &mut Vec<Vector<D>>,
     mv: Move<'_, D>,
     radii: &[f64],
     list: &VerletList<D>,
@@ -302,29 +324,62 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     forces: &mut [Vector<D>],
     scratch: &mut PairScratch<D>,
 ) -> (ForceSums, Moved) {
-    let pair_sums = pair_pass(pot, pos, radii, list, bx, scratch);
-    let acc = &scratch.acc;
     let dt = mv.dt;
-    let particle_sums: Vec<ParticleSums> = forces
-        .par_chunks_mut(CHUNK)
-        .zip(acc.par_chunks(CHUNK))
-        .zip(pos.par_chunks_mut(CHUNK))
-        .zip(mv.images.par_chunks_mut(CHUNK))
-        .zip(mv.build_positions.par_chunks(CHUNK))
-        .map(|((((out, acc), xs), ims), xb)| {
-            let change2 = take_forces(acc, out);
-            let (f2sum, f2max) = force_sums(out);
-            let mut m = Moved::default();
-            for (((x, im), f), b) in xs.iter_mut().zip(ims.iter_mut()).zip(out.iter()).zip(xb) {
-                let mut step = [0.0; D];
-                for a in 0..D {
-                    step[a] = dt * f[a];
-                }
-                m.push(euler_move(bx, x, im, &step, b));
-            }
-            (f2sum, f2max, change2, m)
-        })
+    type Pieces<'a, const D: usize> =
+        (&'a mut [Vector<D>], &'a mut [Vector<D>], &'a mut [[i32; D]]);
+    let n = pos.len();
+    // The moves run in the pair pass's parallel region, while the pairs may still be reading
+    // the old positions: the new ones go into a second buffer, swapped in at the end.
+    let mut spare = std::mem::take(&mut scratch.spare);
+    if spare.len() != n {
+        crate::reset_exact(&mut spare, n);
+        spare.resize(n, [0.0; D]);
+    }
+    let old: &[Vector<D>] = pos;
+    let chunks: Vec<Mutex<Pieces<'_, D>>> = forces
+        .chunks_mut(CHUNK)
+        .zip(spare.chunks_mut(CHUNK))
+        .zip(mv.images.chunks_mut(CHUNK))
+        .map(|((f, x), im)| Mutex::new((f, x, im)))
         .collect();
+    let particle_sums: Vec<OnceLock<ParticleSums>> =
+        chunks.iter().map(|_| OnceLock::new()).collect();
+    let xb = mv.build_positions;
+    let sweep = |c: usize, acc: &[[AtomicU64; D]]| {
+        let mut guard = chunks[c].lock().expect("one claim per chunk");
+        let (out, xs, ims) = &mut *guard;
+        let change2 = take_forces(&acc[c * CHUNK..], out);
+        let (f2sum, f2max) = force_sums(out);
+        let mut m = Moved::default();
+        let at = c * CHUNK;
+        for (k, ((x, im), f)) in xs
+            .iter_mut()
+            .zip(ims.iter_mut())
+            .zip(out.iter())
+            .enumerate()
+        {
+            let mut step = [0.0; D];
+            for a in 0..D {
+                step[a] = dt * f[a];
+            }
+            *x = old[at + k];
+            m.push(euler_move(bx, x, im, &step, &xb[at + k]));
+        }
+        let _ = particle_sums[c].set((f2sum, f2max, change2, m));
+    };
+    let pair_sums = pair_pass(
+        pot,
+        old,
+        radii,
+        list,
+        bx,
+        scratch,
+        Some((chunks.len(), &sweep)),
+    );
+    drop(chunks);
+    std::mem::swap(pos, &mut spare);
+    scratch.spare = spare;
+    let particle_sums = taken(particle_sums);
     let moved = particle_sums
         .iter()
         .fold(Moved::default(), |a, p| a.merge(p.3));

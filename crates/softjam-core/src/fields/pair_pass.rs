@@ -5,6 +5,7 @@ use super::*;
 use crate::potential::Lanes;
 use crate::tiles::PHASES;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::OnceLock;
 
 /// The pairs of the force pass, added into `scratch.acc`; per tile in phase order
 /// (Σ V_ij, contacts).
@@ -15,9 +16,15 @@ pub(super) fn pair_pass<const D: usize, P: PairPotential>(
     list: &VerletList<D>,
     bx: &PeriodicBox<D>,
     scratch: &mut PairScratch<D>,
+    sweep: Sweep<'_, D>,
 ) -> Vec<(f64, u64)> {
-    pair_pass_with::<D, P, false>(pot, pos, radii, list, bx, scratch, None, false)
+    pair_pass_with::<D, P, false>(pot, pos, radii, list, bx, scratch, None, false, sweep)
 }
+
+/// A sweep over the particles in chunks of [`CHUNK`] that runs in the pair pass's parallel
+/// region once every pair is in: `(chunks, f)`, `f(c, acc)` for chunk c.
+pub(super) type Sweep<'a, const D: usize> =
+    Option<(usize, &'a (dyn Fn(usize, &[[AtomicU64; D]]) + Sync))>;
 
 /// The pair pass; with `STIFF` each contact also adds 4/D_ij² to both particles' entries of
 /// `scratch.stiff` (a contact is a pair with a positive force term, r < D_ij) and its block
@@ -32,6 +39,7 @@ pub(super) fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool
     scratch: &mut PairScratch<D>,
     probe: Option<&[Vector<D>]>,
     bound: bool,
+    sweep: Sweep<'_, D>,
 ) -> Vec<(f64, u64)> {
     let n = pos.len();
     let radii = &radii[..n];
@@ -58,50 +66,57 @@ pub(super) fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool
     let inv_d = &scratch.inv_d;
     let (acc, image, image_at) = (&scratch.acc[..n], &scratch.image, &scratch.image_at);
     let (stiff, kw) = (&scratch.stiff, &scratch.probe);
-    let mut sums = Vec::with_capacity(tiles.count());
-    for p in (0..PHASES).filter(|&p| !tiles.phase(p).is_empty()) {
-        let phase: Vec<(f64, u64)> = tiles
-            .phase(p)
-            .into_par_iter()
-            .map(|t| {
-                let mut lanes = Lanes::default();
-                let mut r2 = [0.0f64; BLOCK];
-                let mut dist2 = [0.0f64; BLOCK];
-                let mut d = [[0.0f64; D]; BLOCK];
-                let masks = &image[image_at[t] as usize..image_at[t + 1] as usize];
-                for (&mask, block) in masks.iter().zip(tile_blocks(list, t)) {
-                    let len = block.len();
-                    let ends = (&firsts[block.clone()], &seconds[block.clone()]);
-                    let mut v = Vectors {
-                        d: &mut d,
-                        r2: &mut r2,
-                    };
-                    match mask {
-                        0 => v.fill::<0>(bx, pos, ends),
-                        1 => v.fill::<1>(bx, pos, ends),
-                        _ => v.fill::<ALL>(bx, pos, ends),
-                    }
-                    if STIFF && probe.is_some() {
-                        dist2[..len].copy_from_slice(&r2[..len]);
-                    }
-                    pot.batch(&mut r2[..len], &inv_d[block.clone()], &mut lanes);
-                    scatter(acc, ends, &d[..len], &r2[..len]);
-                    if STIFF {
-                        if bound {
-                            scatter_bound(stiff, ends, &r2[..len], &inv_d[block.clone()]);
-                        }
-                        if let Some(w) = probe {
-                            let terms = (&r2[..len], &dist2[..len], &inv_d[block]);
-                            scatter_probe(kw, w, ends, &d[..len], terms);
-                        }
-                    }
+    let tile = |t: usize| -> (f64, u64) {
+        let mut lanes = Lanes::default();
+        let mut r2 = [0.0f64; BLOCK];
+        let mut dist2 = [0.0f64; BLOCK];
+        let mut d = [[0.0f64; D]; BLOCK];
+        let masks = &image[image_at[t] as usize..image_at[t + 1] as usize];
+        for (&mask, block) in masks.iter().zip(tile_blocks(list, t)) {
+            let len = block.len();
+            let ends = (&firsts[block.clone()], &seconds[block.clone()]);
+            let mut v = Vectors {
+                d: &mut d,
+                r2: &mut r2,
+            };
+            match mask {
+                0 => v.fill::<0>(bx, pos, ends),
+                1 => v.fill::<1>(bx, pos, ends),
+                _ => v.fill::<ALL>(bx, pos, ends),
+            }
+            if STIFF && probe.is_some() {
+                dist2[..len].copy_from_slice(&r2[..len]);
+            }
+            pot.batch(&mut r2[..len], &inv_d[block.clone()], &mut lanes);
+            scatter(acc, ends, &d[..len], &r2[..len]);
+            if STIFF {
+                if bound {
+                    scatter_bound(stiff, ends, &r2[..len], &inv_d[block.clone()]);
                 }
-                lanes.total()
-            })
-            .collect();
-        sums.extend(phase);
-    }
-    sums
+                if let Some(w) = probe {
+                    let terms = (&r2[..len], &dist2[..len], &inv_d[block]);
+                    scatter_probe(kw, w, ends, &d[..len], terms);
+                }
+            }
+        }
+        lanes.total()
+    };
+    // One parallel region: the tile phases, then the sweep (phases::run_phases).
+    let mut items: Vec<usize> = (0..PHASES).map(|p| tiles.phase(p).len()).collect();
+    items.push(sweep.map_or(0, |s| s.0));
+    let sums: Vec<OnceLock<(f64, u64)>> = (0..tiles.count()).map(|_| OnceLock::new()).collect();
+    crate::phases::run_phases(&items, |p, k| {
+        if p < PHASES {
+            let t = tiles.phase(p).start + k;
+            let _ = sums[t].set(tile(t));
+        } else if let Some((_, f)) = sweep {
+            f(k, acc);
+        }
+    });
+    // Tiles are numbered phase after phase, so this is phase order.
+    sums.into_iter()
+        .map(|s| s.into_inner().expect("every tile ran"))
+        .collect()
 }
 
 /// F_i += t·d and F_j −= t·d for each pair (i, j) of a block, in order.
