@@ -157,6 +157,11 @@ fn split(bytes: &[u8], pos: usize) -> Result<(u8, Range<usize>), String> {
     let len = u64::from_le_bytes(rest[1..9].try_into().expect("8 bytes"));
     match usize::try_from(len).ok().filter(|&l| l <= rest.len() - 9) {
         Some(l) => Ok((rest[0], pos + 9..pos + 9 + l)),
+        // The MCAP writer fills a chunk's length in when it closes the chunk.
+        None if len == u64::MAX => Err(format!(
+            "the record at offset {pos} is a chunk still open (its length is not written yet: \
+             the writer is inside it, or was killed there)"
+        )),
         None => Err(format!(
             "a record at offset {pos} claims {len} bytes, but only {} remain",
             rest.len() - 9
@@ -528,4 +533,24 @@ fn inflate(head: &ChunkHead<'_>, spare: Option<Vec<u8>>, partial: bool) -> Resul
 /// longer stream is told from an exact one. What was read stays in `out` either way.
 fn read_at_most(r: impl Read, size: usize, out: &mut Vec<u8>) -> std::io::Result<()> {
     r.take(size as u64 + 1).read_to_end(out).map(drop)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split;
+
+    /// A chunk whose length the writer has not filled in yet is told apart from a cut file.
+    #[test]
+    fn an_open_chunk_is_named_as_such() {
+        let mut bytes = vec![0x06];
+        bytes.extend_from_slice(&u64::MAX.to_le_bytes());
+        bytes.extend_from_slice(&[0; 44]);
+        let e = split(&bytes, 0).expect_err("not a whole record");
+        assert!(e.contains("chunk still open"), "{e}");
+        bytes[1..9].copy_from_slice(&100u64.to_le_bytes());
+        let e = split(&bytes, 0).expect_err("not a whole record");
+        assert!(e.contains("claims 100 bytes, but only 44 remain"), "{e}");
+        bytes[1..9].copy_from_slice(&44u64.to_le_bytes());
+        assert_eq!(split(&bytes, 0), Ok((0x06, 9..53)));
+    }
 }
