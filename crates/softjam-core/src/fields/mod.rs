@@ -157,11 +157,12 @@ pub fn force_pass<const D: usize, P: PairPotential>(
     combine(&pair_sums, &taken(particle_sums))
 }
 
-/// The outputs of a sweep, every one of which was set, in chunk order.
+/// The per-item outputs of one parallel region (tiles or chunks), in index order.
 fn taken<T>(slots: Vec<OnceLock<T>>) -> Vec<T> {
+    // run_phases returns only after every item of every phase has run.
     slots
         .into_iter()
-        .map(|s| s.into_inner().expect("every chunk ran"))
+        .map(|s| s.into_inner().expect("every item ran"))
         .collect()
 }
 

@@ -114,9 +114,7 @@ pub(super) fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool
         }
     });
     // Tiles are numbered phase after phase, so this is phase order.
-    sums.into_iter()
-        .map(|s| s.into_inner().expect("every tile ran"))
-        .collect()
+    super::taken(sums)
 }
 
 /// F_i += t·d and F_j −= t·d for each pair (i, j) of a block, in order.
