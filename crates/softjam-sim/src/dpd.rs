@@ -62,14 +62,17 @@ pub struct Solve {
 pub struct Solver<const D: usize> {
     /// The list generation the rows below were made for.
     generation: u64,
-    /// Full rows over the half list: row i holds every pair id with i as first or second.
+    /// Full rows over the half list: row i holds every partner of i, first or second.
     row_start: Vec<u32>,
-    row_pair: Vec<u32>,
     row_other: Vec<u32>,
-    /// Per half pair: ζ w / r² and the minimum-image x_first − x_second, so that the pair's
-    /// block is coef · δ δᵀ.
-    coef: Vec<f64>,
-    delta: Vec<Vector<D>>,
+    /// Per solve, the pairs in contact moved to the front of each row: row i's contacts are
+    /// `row_start[i] .. row_start[i] + contacts[i]`, with partner `contact_j` and
+    /// g = √(ζ w) δ/r, so that the pair's block is g gᵀ. Compacting them once per solve takes
+    /// the pairs out of contact (most of the list in d = 2) and the indirection through pair
+    /// ids out of every iteration's product; the sign of δ drops out of g gᵀ.
+    contacts: Vec<u32>,
+    contact_j: Vec<u32>,
+    contact_g: Vec<Vector<D>>,
     /// Inverse diagonal blocks (ζ₀ > 0).
     inv_block: Vec<[[f64; D]; D]>,
     r: Vec<Vector<D>>,
@@ -80,9 +83,11 @@ pub struct Solver<const D: usize> {
 
 impl<const D: usize> Solver<D> {
     pub fn bytes(&self) -> usize {
-        4 * (self.row_start.capacity() + self.row_pair.capacity() + self.row_other.capacity())
-            + 8 * self.coef.capacity()
-            + 8 * D * self.delta.capacity()
+        4 * (self.row_start.capacity()
+            + self.row_other.capacity()
+            + self.contacts.capacity()
+            + self.contact_j.capacity())
+            + 8 * D * self.contact_g.capacity()
             + 8 * D * D * self.inv_block.capacity()
             + 8 * D
                 * (self.r.capacity() + self.z.capacity() + self.p.capacity() + self.q.capacity())
@@ -103,11 +108,8 @@ impl<const D: usize> Solver<D> {
     ) -> Solve {
         let n = pos.len();
         self.rows(list, n);
-        self.pair_blocks(params, pos, radii, list, bx);
         let precondition = params.zeta0 > 0.0;
-        if precondition {
-            self.blocks(params.zeta0, n);
-        }
+        self.contact_rows(params, pos, radii, bx);
         for b in [&mut self.r, &mut self.z, &mut self.p, &mut self.q] {
             b.resize(n, [0.0; D]);
         }
@@ -134,37 +136,37 @@ impl<const D: usize> Solver<D> {
                     r[a] = f[a] - q[a];
                 }
             });
-        let mut rr = dot(&self.r, &self.r);
         let goal = params.tolerance * b_norm;
-        let mut rz = self.precondition(precondition);
-        self.p.clone_from(&self.z);
+        let (mut rr, mut rz) = self.precondition(precondition);
+        if precondition {
+            self.p.clone_from(&self.z);
+        } else {
+            self.p.clone_from(&self.r);
+        }
         let mut iterations = 0;
         while rr.sqrt() > goal && iterations < params.max_iterations {
             iterations += 1;
             let p = std::mem::take(&mut self.p);
-            self.apply(params.zeta0, &p);
+            let pq = self.apply(params.zeta0, &p);
             self.p = p;
-            let pq = dot(&self.p, &self.q);
             if !(pq > 0.0) {
                 // No direction of descent left (round-off in a singular system).
                 break;
             }
             let alpha = rz / pq;
-            rr = update(v, &mut self.r, &self.p, &self.q, alpha);
+            let (rr_new, rz_new) = self.update(v, alpha, precondition);
+            rr = rr_new;
             if rr.sqrt() <= goal {
                 break;
             }
-            let rz_new = self.precondition(precondition);
             let beta = rz_new / rz;
             rz = rz_new;
-            self.p
-                .par_iter_mut()
-                .zip(self.z.par_iter())
-                .for_each(|(p, z)| {
-                    for a in 0..D {
-                        p[a] = z[a] + beta * p[a];
-                    }
-                });
+            let z = if precondition { &self.z } else { &self.r };
+            self.p.par_iter_mut().zip(z.par_iter()).for_each(|(p, z)| {
+                for a in 0..D {
+                    p[a] = z[a] + beta * p[a];
+                }
+            });
         }
         if !precondition {
             remove_mean(v);
@@ -193,12 +195,10 @@ impl<const D: usize> Solver<D> {
         }
         let mut fill = start.clone();
         let m = 2 * first.len();
-        self.row_pair.resize(m, 0);
         self.row_other.resize(m, 0);
-        for (k, (&a, &b)) in first.iter().zip(second).enumerate() {
+        for (&a, &b) in first.iter().zip(second) {
             for (i, j) in [(a, b), (b, a)] {
                 let at = fill[i as usize] as usize;
-                self.row_pair[at] = k as u32;
                 self.row_other[at] = j;
                 fill[i as usize] += 1;
             }
@@ -207,30 +207,52 @@ impl<const D: usize> Solver<D> {
         self.generation = list.generation();
     }
 
-    /// ζ w / r² and δ of every pair at the current positions.
-    fn pair_blocks(
+    /// Each row's pairs in contact at the current positions, with their g, and (ζ₀ > 0) the
+    /// inverse of each particle's diagonal block ζ₀ I + Σ_j g gᵀ.
+    fn contact_rows(
         &mut self,
         params: &Params,
         pos: &[Vector<D>],
         radii: &[f64],
-        list: &VerletList<D>,
         bx: &PeriodicBox<D>,
     ) {
-        let (first, second) = (list.pair_firsts(), list.pair_seconds());
-        let m = first.len();
-        self.coef.resize(m, 0.0);
-        self.delta.resize(m, [0.0; D]);
-        let (zeta, weight) = (params.zeta, params.weight);
-        self.coef
-            .par_iter_mut()
-            .zip(self.delta.par_iter_mut())
-            .enumerate()
-            .for_each(|(k, (c, d))| {
-                let (i, j) = (first[k] as usize, second[k] as usize);
-                *d = bx.delta(&pos[i], &pos[j]);
-                let r2: f64 = d.iter().map(|x| x * x).sum();
-                let contact = radii[i] + radii[j];
-                *c = if r2 < contact * contact && r2 > 0.0 {
+        let n = pos.len();
+        let m = self.row_other.len();
+        self.contacts.resize(n, 0);
+        self.contact_j.resize(m, 0);
+        self.contact_g.resize(m, [0.0; D]);
+        let blocks = params.zeta0 > 0.0;
+        self.inv_block.resize(if blocks { n } else { 0 }, [[0.0; D]; D]);
+        // Split the row storage at chunk boundaries so that chunks fill their rows in parallel.
+        let start = &self.row_start;
+        let mut pieces = Vec::with_capacity(n.div_ceil(CHUNK));
+        let (mut js, mut gs) = (&mut self.contact_j[..], &mut self.contact_g[..]);
+        let (mut counts, mut invs) = (&mut self.contacts[..], &mut self.inv_block[..]);
+        for c in 0..n.div_ceil(CHUNK) {
+            let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(n));
+            let len = (start[hi] - start[lo]) as usize;
+            let (j, j_rest) = std::mem::take(&mut js).split_at_mut(len);
+            let (g, g_rest) = std::mem::take(&mut gs).split_at_mut(len);
+            let (k, k_rest) = std::mem::take(&mut counts).split_at_mut(hi - lo);
+            let (b, b_rest) = std::mem::take(&mut invs).split_at_mut(if blocks { hi - lo } else { 0 });
+            (js, gs, counts, invs) = (j_rest, g_rest, k_rest, b_rest);
+            pieces.push((lo, j, g, k, b));
+        }
+        let (other, zeta, zeta0, weight) = (&self.row_other, params.zeta, params.zeta0, params.weight);
+        pieces.into_par_iter().for_each(|(lo, js, gs, counts, invs)| {
+            let base = start[lo] as usize;
+            for (q, count) in counts.iter_mut().enumerate() {
+                let i = lo + q;
+                let (s, e) = (start[i] as usize, start[i + 1] as usize);
+                let mut at = s;
+                for &j in &other[s..e] {
+                    let j = j as usize;
+                    let d = bx.delta(&pos[i], &pos[j]);
+                    let r2: f64 = d.iter().map(|x| x * x).sum();
+                    let contact = radii[i] + radii[j];
+                    if !(r2 < contact * contact && r2 > 0.0) {
+                        continue;
+                    }
                     let w = match weight {
                         Weight::Contact => 1.0,
                         Weight::GrootWarren => {
@@ -238,105 +260,160 @@ impl<const D: usize> Solver<D> {
                             s * s
                         }
                     };
-                    zeta * w / r2
-                } else {
-                    0.0
-                };
-            });
-    }
-
-    /// Inverse of each particle's diagonal block ζ₀ I + Σ_j coef δδᵀ.
-    fn blocks(&mut self, zeta0: f64, n: usize) {
-        self.inv_block.resize(n, [[0.0; D]; D]);
-        let (start, pair) = (&self.row_start, &self.row_pair);
-        let (coef, delta) = (&self.coef, &self.delta);
-        self.inv_block
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(i, out)| {
-                let mut b = [[0.0; D]; D];
-                for a in 0..D {
-                    b[a][a] = zeta0;
-                }
-                for e in start[i] as usize..start[i + 1] as usize {
-                    let k = pair[e] as usize;
-                    let (c, d) = (coef[k], &delta[k]);
+                    let scale = (zeta * w / r2).sqrt();
+                    let mut g = [0.0; D];
                     for a in 0..D {
-                        for b2 in 0..D {
-                            b[a][b2] += c * d[a] * d[b2];
+                        g[a] = scale * d[a];
+                    }
+                    js[at - base] = j as u32;
+                    gs[at - base] = g;
+                    at += 1;
+                }
+                *count = (at - s) as u32;
+                if !invs.is_empty() {
+                    let mut b = [[0.0; D]; D];
+                    for a in 0..D {
+                        b[a][a] = zeta0;
+                    }
+                    for g in &gs[s - base..at - base] {
+                        for a in 0..D {
+                            for c in 0..D {
+                                b[a][c] += g[a] * g[c];
+                            }
                         }
                     }
-                }
-                *out = invert(&b);
-            });
-    }
-
-    /// q = A x, a row per particle (a gather, so no two threads write the same element).
-    fn apply(&mut self, zeta0: f64, x: &[Vector<D>]) {
-        let (start, pair, other) = (&self.row_start, &self.row_pair, &self.row_other);
-        let (coef, delta) = (&self.coef, &self.delta);
-        self.q.par_iter_mut().enumerate().for_each(|(i, y)| {
-            let xi = &x[i];
-            let mut acc = [0.0; D];
-            for a in 0..D {
-                acc[a] = zeta0 * xi[a];
-            }
-            for e in start[i] as usize..start[i + 1] as usize {
-                let k = pair[e] as usize;
-                let c = coef[k];
-                if c == 0.0 {
-                    continue;
-                }
-                let (d, xj) = (&delta[k], &x[other[e] as usize]);
-                let mut proj = 0.0;
-                for a in 0..D {
-                    proj += (xi[a] - xj[a]) * d[a];
-                }
-                let s = c * proj;
-                for a in 0..D {
-                    acc[a] += s * d[a];
+                    invs[q] = invert(&b);
                 }
             }
-            *y = acc;
         });
     }
 
-    /// z = M⁻¹ r (or z = r without preconditioning); returns r·z.
-    fn precondition(&mut self, blocks: bool) -> f64 {
-        if !blocks {
-            self.z.clone_from(&self.r);
-            return dot(&self.r, &self.r);
-        }
-        let inv = &self.inv_block;
-        self.z
+    /// q = A x, a row per particle (a gather, so no two threads write the same element);
+    /// returns x·q, summed per chunk and then over chunks in order.
+    fn apply(&mut self, zeta0: f64, x: &[Vector<D>]) -> f64 {
+        let (start, count) = (&self.row_start, &self.contacts);
+        let (cj, cg) = (&self.contact_j, &self.contact_g);
+        self.q
             .par_chunks_mut(CHUNK)
-            .zip(self.r.par_chunks(CHUNK))
             .enumerate()
-            .map(|(c, (zs, rs))| {
-                let mut s = 0.0;
-                for (q, (z, r)) in zs.iter_mut().zip(rs).enumerate() {
-                    let m = &inv[c * CHUNK + q];
+            .map(|(c, ys)| {
+                let mut xq = 0.0;
+                for (q, y) in ys.iter_mut().enumerate() {
+                    let i = c * CHUNK + q;
+                    let xi = &x[i];
+                    let mut acc = [0.0; D];
                     for a in 0..D {
-                        let mut acc = 0.0;
-                        for b in 0..D {
-                            acc += m[a][b] * r[b];
-                        }
-                        z[a] = acc;
-                        s += r[a] * acc;
+                        acc[a] = zeta0 * xi[a];
                     }
+                    let s = start[i] as usize;
+                    let e = s + count[i] as usize;
+                    for (g, &j) in cg[s..e].iter().zip(&cj[s..e]) {
+                        let xj = &x[j as usize];
+                        let mut proj = 0.0;
+                        for a in 0..D {
+                            proj += (xi[a] - xj[a]) * g[a];
+                        }
+                        for a in 0..D {
+                            acc[a] += proj * g[a];
+                        }
+                    }
+                    for a in 0..D {
+                        xq += xi[a] * acc[a];
+                    }
+                    *y = acc;
                 }
-                s
+                xq
             })
             .collect::<Vec<f64>>()
             .into_iter()
             .sum()
     }
 
-    /// A x for a caller's x (tests, and the residual check of a run).
+    /// z = M⁻¹ r (or nothing without preconditioning, where z is r); returns (r·r, r·z).
+    fn precondition(&mut self, blocks: bool) -> (f64, f64) {
+        if !blocks {
+            let rr = dot(&self.r, &self.r);
+            return (rr, rr);
+        }
+        let inv = &self.inv_block;
+        let sums: Vec<(f64, f64)> = self
+            .z
+            .par_chunks_mut(CHUNK)
+            .zip(self.r.par_chunks(CHUNK))
+            .enumerate()
+            .map(|(c, (zs, rs))| {
+                let (mut rr, mut rz) = (0.0, 0.0);
+                for (q, (z, r)) in zs.iter_mut().zip(rs).enumerate() {
+                    precondition_one(&inv[c * CHUNK + q], r, z, &mut rr, &mut rz);
+                }
+                (rr, rz)
+            })
+            .collect();
+        sums.into_iter()
+            .fold((0.0, 0.0), |(a, b), (c, d)| (a + c, b + d))
+    }
+
+    /// v += α p, r −= α q, and z = M⁻¹ r, in one pass; returns (r·r, r·z).
+    fn update(&mut self, v: &mut [Vector<D>], alpha: f64, blocks: bool) -> (f64, f64) {
+        let inv = &self.inv_block;
+        let sums: Vec<(f64, f64)> = v
+            .par_chunks_mut(CHUNK)
+            .zip(self.r.par_chunks_mut(CHUNK))
+            .zip(self.z.par_chunks_mut(CHUNK))
+            .zip(self.p.par_chunks(CHUNK).zip(self.q.par_chunks(CHUNK)))
+            .enumerate()
+            .map(|(c, (((vs, rs), zs), (ps, qs)))| {
+                let (mut rr, mut rz) = (0.0, 0.0);
+                for (k, (v, r)) in vs.iter_mut().zip(rs.iter_mut()).enumerate() {
+                    let (p, q) = (&ps[k], &qs[k]);
+                    for a in 0..D {
+                        v[a] += alpha * p[a];
+                        r[a] -= alpha * q[a];
+                    }
+                    if blocks {
+                        precondition_one(&inv[c * CHUNK + k], r, &mut zs[k], &mut rr, &mut rz);
+                    } else {
+                        for a in 0..D {
+                            rr += r[a] * r[a];
+                        }
+                    }
+                }
+                if !blocks {
+                    rz = rr;
+                }
+                (rr, rz)
+            })
+            .collect();
+        sums.into_iter()
+            .fold((0.0, 0.0), |(a, b), (c, d)| (a + c, b + d))
+    }
+
+    /// A x for a caller's x (tests, and the residual check of a run), over the contacts of
+    /// the last solve.
     pub fn multiply(&mut self, zeta0: f64, x: &[Vector<D>]) -> Vec<Vector<D>> {
         self.q.resize(x.len(), [0.0; D]);
         self.apply(zeta0, x);
         self.q.clone()
+    }
+}
+
+/// z = m r for one particle, adding r·r and r·z to the sums.
+#[inline(always)]
+fn precondition_one<const D: usize>(
+    m: &[[f64; D]; D],
+    r: &Vector<D>,
+    z: &mut Vector<D>,
+    rr: &mut f64,
+    rz: &mut f64,
+) {
+    for a in 0..D {
+        let mut acc = 0.0;
+        for b in 0..D {
+            acc += m[a][b] * r[b];
+        }
+        z[a] = acc;
+        *rr += r[a] * r[a];
+        *rz += r[a] * acc;
     }
 }
 
@@ -349,34 +426,6 @@ fn dot<const D: usize>(x: &[Vector<D>], y: &[Vector<D>]) -> f64 {
             for (u, w) in a.iter().zip(b) {
                 for k in 0..D {
                     s += u[k] * w[k];
-                }
-            }
-            s
-        })
-        .collect::<Vec<f64>>()
-        .into_iter()
-        .sum()
-}
-
-/// v += α p, r −= α q; returns |r|².
-fn update<const D: usize>(
-    v: &mut [Vector<D>],
-    r: &mut [Vector<D>],
-    p: &[Vector<D>],
-    q: &[Vector<D>],
-    alpha: f64,
-) -> f64 {
-    v.par_chunks_mut(CHUNK)
-        .zip(r.par_chunks_mut(CHUNK))
-        .zip(p.par_chunks(CHUNK))
-        .zip(q.par_chunks(CHUNK))
-        .map(|(((vs, rs), ps), qs)| {
-            let mut s = 0.0;
-            for (((v, r), p), q) in vs.iter_mut().zip(rs.iter_mut()).zip(ps).zip(qs) {
-                for a in 0..D {
-                    v[a] += alpha * p[a];
-                    r[a] -= alpha * q[a];
-                    s += r[a] * r[a];
                 }
             }
             s
