@@ -21,7 +21,7 @@
 
 use rayon::prelude::*;
 use softjam_core::fields::CHUNK;
-use softjam_core::{PeriodicBox, Vector, VerletList};
+use softjam_core::{split_lengths, PeriodicBox, Vector, VerletList};
 
 /// The weight w(r) of a pair at distance r with contact distance D = R_i + R_j.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -222,70 +222,77 @@ impl<const D: usize> Solver<D> {
         self.contact_j.resize(m, 0);
         self.contact_g.resize(m, [0.0; D]);
         let blocks = params.zeta0 > 0.0;
-        self.inv_block.resize(if blocks { n } else { 0 }, [[0.0; D]; D]);
-        // Split the row storage at chunk boundaries so that chunks fill their rows in parallel.
+        self.inv_block
+            .resize(if blocks { n } else { 0 }, [[0.0; D]; D]);
+        // The row storage cut at chunk boundaries, so that chunks fill their rows in parallel.
         let start = &self.row_start;
-        let mut pieces = Vec::with_capacity(n.div_ceil(CHUNK));
-        let (mut js, mut gs) = (&mut self.contact_j[..], &mut self.contact_g[..]);
-        let (mut counts, mut invs) = (&mut self.contacts[..], &mut self.inv_block[..]);
-        for c in 0..n.div_ceil(CHUNK) {
-            let (lo, hi) = (c * CHUNK, ((c + 1) * CHUNK).min(n));
-            let len = (start[hi] - start[lo]) as usize;
-            let (j, j_rest) = std::mem::take(&mut js).split_at_mut(len);
-            let (g, g_rest) = std::mem::take(&mut gs).split_at_mut(len);
-            let (k, k_rest) = std::mem::take(&mut counts).split_at_mut(hi - lo);
-            let (b, b_rest) = std::mem::take(&mut invs).split_at_mut(if blocks { hi - lo } else { 0 });
-            (js, gs, counts, invs) = (j_rest, g_rest, k_rest, b_rest);
-            pieces.push((lo, j, g, k, b));
-        }
-        let (other, zeta, zeta0, weight) = (&self.row_other, params.zeta, params.zeta0, params.weight);
-        pieces.into_par_iter().for_each(|(lo, js, gs, counts, invs)| {
-            let base = start[lo] as usize;
-            for (q, count) in counts.iter_mut().enumerate() {
-                let i = lo + q;
-                let (s, e) = (start[i] as usize, start[i + 1] as usize);
-                let mut at = s;
-                for &j in &other[s..e] {
-                    let j = j as usize;
-                    let d = bx.delta(&pos[i], &pos[j]);
-                    let r2: f64 = d.iter().map(|x| x * x).sum();
-                    let contact = radii[i] + radii[j];
-                    if !(r2 < contact * contact && r2 > 0.0) {
-                        continue;
-                    }
-                    let w = match weight {
-                        Weight::Contact => 1.0,
-                        Weight::GrootWarren => {
-                            let s = 1.0 - r2.sqrt() / contact;
-                            s * s
+        let chunks = n.div_ceil(CHUNK);
+        let edge = |c: usize| (c * CHUNK).min(n);
+        let entries = (0..chunks).map(|c| (start[edge(c + 1)] - start[edge(c)]) as usize);
+        let js = split_lengths(&mut self.contact_j, entries.clone());
+        let gs = split_lengths(&mut self.contact_g, entries);
+        let invs = split_lengths(
+            &mut self.inv_block,
+            (0..chunks).map(|c| if blocks { edge(c + 1) - edge(c) } else { 0 }),
+        );
+        let (other, zeta, zeta0, weight) =
+            (&self.row_other, params.zeta, params.zeta0, params.weight);
+        let pieces = self
+            .contacts
+            .par_chunks_mut(CHUNK)
+            .zip(js)
+            .zip(gs)
+            .zip(invs);
+        pieces
+            .enumerate()
+            .for_each(|(c, (((counts, js), gs), invs))| {
+                let lo = c * CHUNK;
+                let base = start[lo] as usize;
+                for (q, count) in counts.iter_mut().enumerate() {
+                    let i = lo + q;
+                    let (s, e) = (start[i] as usize, start[i + 1] as usize);
+                    let mut at = s;
+                    for &j in &other[s..e] {
+                        let j = j as usize;
+                        let d = bx.delta(&pos[i], &pos[j]);
+                        let r2: f64 = d.iter().map(|x| x * x).sum();
+                        let contact = radii[i] + radii[j];
+                        if !(r2 < contact * contact && r2 > 0.0) {
+                            continue;
                         }
-                    };
-                    let scale = (zeta * w / r2).sqrt();
-                    let mut g = [0.0; D];
-                    for a in 0..D {
-                        g[a] = scale * d[a];
-                    }
-                    js[at - base] = j as u32;
-                    gs[at - base] = g;
-                    at += 1;
-                }
-                *count = (at - s) as u32;
-                if !invs.is_empty() {
-                    let mut b = [[0.0; D]; D];
-                    for a in 0..D {
-                        b[a][a] = zeta0;
-                    }
-                    for g in &gs[s - base..at - base] {
+                        let w = match weight {
+                            Weight::Contact => 1.0,
+                            Weight::GrootWarren => {
+                                let s = 1.0 - r2.sqrt() / contact;
+                                s * s
+                            }
+                        };
+                        let scale = (zeta * w / r2).sqrt();
+                        let mut g = [0.0; D];
                         for a in 0..D {
-                            for c in 0..D {
-                                b[a][c] += g[a] * g[c];
+                            g[a] = scale * d[a];
+                        }
+                        js[at - base] = j as u32;
+                        gs[at - base] = g;
+                        at += 1;
+                    }
+                    *count = (at - s) as u32;
+                    if !invs.is_empty() {
+                        let mut b = [[0.0; D]; D];
+                        for a in 0..D {
+                            b[a][a] = zeta0;
+                        }
+                        for g in &gs[s - base..at - base] {
+                            for a in 0..D {
+                                for c in 0..D {
+                                    b[a][c] += g[a] * g[c];
+                                }
                             }
                         }
+                        invs[q] = invert(&b);
                     }
-                    invs[q] = invert(&b);
                 }
-            }
-        });
+            });
     }
 
     /// q = A x, a row per particle (a gather, so no two threads write the same element);
