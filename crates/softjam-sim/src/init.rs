@@ -216,6 +216,7 @@ pub fn parquet_table<const D: usize>(
 #[allow(clippy::type_complexity)]
 fn parquet_columns<const D: usize>(bytes: &[u8]) -> Result<(Vec<Vec<f64>>, Vec<f64>), String> {
     use polars::prelude::*;
+    crate::parquet_footer::check(bytes)?;
     let df = ParquetReader::new(std::io::Cursor::new(bytes))
         .finish()
         .map_err(|e| e.to_string())?;

@@ -5,6 +5,8 @@
 pub mod config;
 pub mod dpd;
 pub mod init;
+#[cfg(feature = "parquet")]
+mod parquet_footer;
 pub mod rkc;
 mod rkc_run;
 pub mod run;
