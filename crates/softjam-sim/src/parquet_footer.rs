@@ -1,17 +1,27 @@
-//! A bounded walk over a Parquet file's footer before Polars reads it.
+//! A bounded walk over a Parquet file's metadata before Polars reads it.
 //!
-//! Polars' footer decoder (polars-parquet 0.55) sizes each Thrift list from its header with
-//! `Vec::with_capacity(n)` before reading a single element, so a corrupt footer that claims
-//! 2·10⁸ key-value pairs asks for 10 GB (found by the `init_parquet` fuzz target). Every
-//! element of a Thrift compact list takes at least one byte, so a footer whose every list,
-//! set, map and string fits in the bytes that follow it can only ask for a small multiple of
-//! its own size. This walks the footer as generic Thrift (field types only, no schema) and
-//! refuses one that does not; a valid footer passes unchanged to Polars.
+//! Polars' reader (polars-parquet 0.55) trusts the counts it reads: its footer decoder sizes
+//! each Thrift list from its header with `Vec::with_capacity(n)` before reading an element (a
+//! corrupt footer that claims 2·10⁸ key-value pairs asks for 10 GB), and a page whose header
+//! gives a negative `num_values` has it cast to `usize` for a bitmap's capacity (an abort).
+//! Both were found by the `init_parquet` fuzz target. This walks the footer and every page
+//! header as generic Thrift, checks each list, map and string against the bytes that follow it
+//! (every element takes at least one), and checks the row and value counts and page sizes
+//! that Polars allocates by: not negative, and bounded by the file's own size. A valid table
+//! passes unchanged to Polars.
 
 /// Nesting deeper than this is refused: Parquet's own footer nests about six structs deep.
 const MAX_DEPTH: usize = 32;
 
-/// `Err` says what is wrong with the footer of `bytes`, a whole Parquet file.
+/// Rows allowed beyond 64 per byte of the file: a table that compresses better than that is
+/// refused above this many rows (a 1000 × 1000 lattice written by Polars is 31 rows a byte).
+/// Polars allocates about 8 bytes a row for a column, so its buffers stay near the file's size.
+const FREE_ROWS: i64 = 1 << 20;
+
+/// A page may decompress to this many bytes beyond 16 a row of its row group.
+const FREE_PAGE_BYTES: i64 = 1 << 24;
+
+/// `Err` says what is wrong with the metadata of `bytes`, a whole Parquet file.
 pub(crate) fn check(bytes: &[u8]) -> Result<(), String> {
     let n = bytes.len();
     if n < 12 || &bytes[..4] != b"PAR1" || &bytes[n - 4..] != b"PAR1" {
@@ -25,22 +35,146 @@ pub(crate) fn check(bytes: &[u8]) -> Result<(), String> {
             n - 12
         ));
     }
-    let mut walk = Walk {
-        buf: &bytes[n - 8 - len..n - 8],
+    let data_end = n - 8 - len;
+    let max_rows = FREE_ROWS + 64 * n as i64;
+    let mut groups: Vec<Group> = Vec::new();
+    let mut file_rows = None;
+    walk(&bytes[data_end..n - 8], |path, v| {
+        match (path, v) {
+            ([3], Some(v)) => file_rows = Some(v),
+            ([4], None) => groups.push(Group::default()),
+            ([4, 3], Some(v)) => last(&mut groups)?.rows = v,
+            ([4, 1], None) => last(&mut groups)?.columns.push(Column::default()),
+            ([4, 1, 3, f], Some(v)) => {
+                let c = last(&mut last(&mut groups)?.columns)?;
+                match f {
+                    5 => c.values = v,
+                    7 => c.compressed = v,
+                    9 => c.data_page = Some(v),
+                    11 => c.dictionary_page = Some(v),
+                    _ => {}
+                }
+            }
+            _ => {}
+        }
+        Ok(())
+    })
+    .map_err(|e| format!("corrupt Parquet footer: {e}"))?;
+    let rows = file_rows.ok_or("corrupt Parquet footer: no row count")?;
+    counted("the file's row count", rows, max_rows)?;
+    for (g, group) in groups.iter().enumerate() {
+        let at = |what: &str| format!("row group {g}: {what}");
+        counted(&at("row count"), group.rows, rows)?;
+        for (k, c) in group.columns.iter().enumerate() {
+            let at = |what: &str| at(&format!("column {k}: {what}"));
+            counted(&at("value count"), c.values, max_rows)?;
+            let start = match (c.dictionary_page, c.data_page) {
+                (Some(d), _) if d > 0 => d,
+                (_, Some(p)) => p,
+                _ => continue, // no pages to read: Polars asks for none
+            };
+            let end = start.checked_add(c.compressed);
+            match end {
+                Some(end) if start >= 4 && c.compressed >= 0 && end <= data_end as i64 => {
+                    pages(&bytes[start as usize..end as usize], group.rows)
+                        .map_err(|e| at(&format!("corrupt page at byte {start}: {e}")))?;
+                }
+                _ => {
+                    return Err(at(&format!(
+                        "its pages (from byte {start}, {} bytes) lie outside the data ({data_end} bytes)",
+                        c.compressed
+                    )))
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+#[derive(Default)]
+struct Group {
+    rows: i64,
+    columns: Vec<Column>,
+}
+
+#[derive(Default)]
+struct Column {
+    values: i64,
+    compressed: i64,
+    data_page: Option<i64>,
+    dictionary_page: Option<i64>,
+}
+
+fn last<T>(v: &mut [T]) -> Result<&mut T, String> {
+    v.last_mut()
+        .ok_or_else(|| "a field outside its struct".to_string())
+}
+
+fn counted(what: &str, v: i64, max: i64) -> Result<(), String> {
+    if !(0..=max).contains(&v) {
+        return Err(format!("{what} {v} is outside 0..={max}"));
+    }
+    Ok(())
+}
+
+/// The page headers of one column chunk, each followed by its compressed bytes.
+fn pages(chunk: &[u8], rows: i64) -> Result<(), String> {
+    let mut at = 0;
+    while at < chunk.len() {
+        let (mut plain, mut packed, mut values) = (0, 0, Vec::new());
+        let used = walk(&chunk[at..], |path, v| {
+            match (path, v) {
+                ([2], Some(v)) => plain = v,
+                ([3], Some(v)) => packed = v,
+                // num_values of a data page, a dictionary page, a data page v2; its num_rows
+                ([5, 1] | [7, 1] | [8, 1] | [8, 3], Some(v)) => values.push(v),
+                _ => {}
+            }
+            Ok(())
+        })?;
+        for v in values {
+            counted("a page's value count", v, rows)?;
+        }
+        counted("a page's size", plain, FREE_PAGE_BYTES + 16 * rows)?;
+        counted(
+            "a page's compressed size",
+            packed,
+            (chunk.len() - at - used) as i64,
+        )?;
+        at += used + packed as usize;
+    }
+    Ok(())
+}
+
+/// Walks one Thrift compact struct at the start of `buf`, calling `visit` with the field-id
+/// path of every integer field (and its value) and of every struct as it begins (`None`);
+/// returns the bytes it took.
+fn walk(
+    buf: &[u8],
+    mut visit: impl FnMut(&[i16], Option<i64>) -> Result<(), String>,
+) -> Result<usize, String> {
+    let mut w = Walk {
+        buf,
         at: 0,
+        path: Vec::new(),
+        visit: &mut visit,
     };
-    walk.value(STRUCT, 0)
-        .map_err(|e| format!("corrupt Parquet footer: {e}"))
+    w.value(STRUCT, 0)?;
+    Ok(w.at)
 }
 
 const STRUCT: u8 = 12;
 
-struct Walk<'a> {
+type Visit<'v> = &'v mut dyn FnMut(&[i16], Option<i64>) -> Result<(), String>;
+
+struct Walk<'a, 'v> {
     buf: &'a [u8],
     at: usize,
+    path: Vec<i16>,
+    visit: Visit<'v>,
 }
 
-impl Walk<'_> {
+impl Walk<'_, '_> {
     fn left(&self) -> usize {
         self.buf.len() - self.at
     }
@@ -78,6 +212,12 @@ impl Walk<'_> {
         Err(format!("a varint longer than 10 bytes at byte {}", self.at))
     }
 
+    /// A zigzag varint, as Thrift's compact protocol writes i16, i32 and i64.
+    fn int(&mut self) -> Result<i64, String> {
+        let u = self.varint()?;
+        Ok((u >> 1) as i64 ^ -((u & 1) as i64))
+    }
+
     /// A count of `n` elements that must each take at least one of the bytes left.
     fn count(&mut self, n: u64, what: &str) -> Result<u64, String> {
         if n > self.left() as u64 {
@@ -90,6 +230,14 @@ impl Walk<'_> {
         Ok(n)
     }
 
+    /// An element of a list, set or map: a boolean takes a byte there.
+    fn element(&mut self, t: u8, depth: usize) -> Result<(), String> {
+        if t == 1 || t == 2 {
+            return self.skip(1);
+        }
+        self.value(t, depth + 1)
+    }
+
     /// One value of compact type `t` (a struct's field type or a container's element type).
     fn value(&mut self, t: u8, depth: usize) -> Result<(), String> {
         if depth > MAX_DEPTH {
@@ -99,10 +247,13 @@ impl Walk<'_> {
             ));
         }
         match t {
-            // Booleans: in a struct the value is in the field header; in a list, one byte.
+            // Booleans: in a struct the value is in the field header.
             1 | 2 => Ok(()),
             3 => self.skip(1),
-            4..=6 => self.varint().map(drop),
+            4..=6 => {
+                let v = self.int()?;
+                (self.visit)(&self.path, Some(v))
+            }
             7 => self.skip(8),
             8 => {
                 let k = self.varint()?;
@@ -116,13 +267,8 @@ impl Walk<'_> {
                     n = self.varint()?;
                 }
                 let n = self.count(n, "list")?;
-                let e = h & 0x0f;
                 for _ in 0..n {
-                    if e == 1 || e == 2 {
-                        self.skip(1)?;
-                    } else {
-                        self.value(e, depth + 1)?;
-                    }
+                    self.element(h & 0x0f, depth)?;
                 }
                 Ok(())
             }
@@ -134,27 +280,30 @@ impl Walk<'_> {
                 }
                 let kv = self.byte()?;
                 for _ in 0..n {
-                    for e in [kv >> 4, kv & 0x0f] {
-                        if e == 1 || e == 2 {
-                            self.skip(1)?;
-                        } else {
-                            self.value(e, depth + 1)?;
-                        }
-                    }
+                    self.element(kv >> 4, depth)?;
+                    self.element(kv & 0x0f, depth)?;
                 }
                 Ok(())
             }
-            STRUCT => loop {
-                let h = self.byte()?;
-                let ft = h & 0x0f;
-                if ft == 0 {
-                    return Ok(());
+            STRUCT => {
+                (self.visit)(&self.path, None)?;
+                let mut id: i16 = 0;
+                loop {
+                    let h = self.byte()?;
+                    let ft = h & 0x0f;
+                    if ft == 0 {
+                        return Ok(());
+                    }
+                    id = match h >> 4 {
+                        0 => self.int()? as i16, // an id that does not fit the delta
+                        d => id.wrapping_add(i16::from(d)),
+                    };
+                    self.path.push(id);
+                    let r = self.value(ft, depth + 1);
+                    self.path.pop();
+                    r?;
                 }
-                if h >> 4 == 0 {
-                    self.varint()?; // the field id, when it does not fit the delta
-                }
-                self.value(ft, depth + 1)?;
-            },
+            }
             _ => Err(format!("unknown Thrift type {t} at byte {}", self.at)),
         }
     }
@@ -174,11 +323,42 @@ mod tests {
 
     #[test]
     fn a_footer_that_fits_passes() {
-        // field 1 i32 = 1; field 2 list<i32> of 2; field 5 string "ab"; stop
+        // field 1 i32 = 1; field 2 list<i32> of 2; field 3 i64 = 2 rows; field 5 string "ab"
         let footer = [
-            0x15, 0x02, 0x19, 0x25, 0x02, 0x04, 0x38, 0x02, b'a', b'b', 0x00,
+            0x15, 0x02, 0x19, 0x25, 0x02, 0x04, 0x16, 0x04, 0x28, 0x02, b'a', b'b', 0x00,
         ];
         assert_eq!(check(&file(&footer)), Ok(()));
+    }
+
+    #[test]
+    fn a_negative_row_count_is_refused() {
+        // field 3 i64 = -1 (zigzag 1)
+        let e = check(&file(&[0x36, 0x01, 0x00])).unwrap_err();
+        assert!(e.contains("row count -1 is outside"), "{e}");
+    }
+
+    #[test]
+    fn a_page_claiming_more_values_than_rows_is_refused() {
+        // A data page at byte 4: header {type 0, sizes 0 and 0, data_page_header {num_values 9}}.
+        let page = [
+            0x15, 0x00, 0x15, 0x00, 0x15, 0x00, 0x2c, 0x15, 0x12, 0x00, 0x00,
+        ];
+        // num_rows 2; row_groups [{columns [{meta_data {num_values 2, total_compressed_size
+        // = the page's bytes, data_page_offset 4}}], num_rows 2}]
+        let footer = [
+            0x36, 0x04, 0x19, 0x1c, 0x19, 0x1c, 0x3c, 0x56, 0x04, 0x26, 22, 0x26, 0x08, 0x00, 0x00,
+            0x26, 0x04, 0x00, 0x00,
+        ];
+        let mut b = b"PAR1".to_vec();
+        b.extend_from_slice(&page);
+        b.extend_from_slice(&footer);
+        b.extend_from_slice(&(footer.len() as u32).to_le_bytes());
+        b.extend_from_slice(b"PAR1");
+        let e = check(&b).unwrap_err();
+        assert!(e.contains("a page's value count 9 is outside 0..=2"), "{e}");
+        // The same page with 2 values passes.
+        b[12] = 0x04;
+        assert_eq!(check(&b), Ok(()));
     }
 
     #[test]
