@@ -39,7 +39,7 @@ pub(crate) fn check(bytes: &[u8]) -> Result<(), String> {
     let max_rows = FREE_ROWS + 64 * n as i64;
     let mut groups: Vec<Group> = Vec::new();
     let mut file_rows = None;
-    walk(&bytes[data_end..n - 8], |path, v| {
+    walk(&bytes[data_end..n - 8], footer_type, |path, v| {
         match (path, v) {
             ([3], Some(v)) => file_rows = Some(v),
             ([4], None) => groups.push(Group::default()),
@@ -122,7 +122,7 @@ fn pages(chunk: &[u8], rows: i64) -> Result<(), String> {
     let mut at = 0;
     while at < chunk.len() {
         let (mut plain, mut packed, mut values) = (0, 0, Vec::new());
-        let used = walk(&chunk[at..], |path, v| {
+        let used = walk(&chunk[at..], page_type, |path, v| {
             match (path, v) {
                 ([2], Some(v)) => plain = v,
                 ([3], Some(v)) => packed = v,
@@ -151,12 +151,14 @@ fn pages(chunk: &[u8], rows: i64) -> Result<(), String> {
 /// returns the bytes it took.
 fn walk(
     buf: &[u8],
+    types: Types,
     mut visit: impl FnMut(&[i16], Option<i64>) -> Result<(), String>,
 ) -> Result<usize, String> {
     let mut w = Walk {
         buf,
         at: 0,
         path: Vec::new(),
+        types,
         visit: &mut visit,
     };
     w.value(STRUCT, 0)?;
@@ -165,12 +167,76 @@ fn walk(
 
 const STRUCT: u8 = 12;
 
+/// The Thrift type that Polars reads field `id` of the struct at `path` as, where it reads it.
+type Types = fn(&[i16], i16) -> Option<u8>;
+
+const BOOL: u8 = 1;
+const I32: u8 = 5;
+const I64: u8 = 6;
+const BINARY: u8 = 8;
+const LIST: u8 = 9;
+
+/// FileMetaData and what it holds (parquet.thrift).
+fn footer_type(path: &[i16], id: i16) -> Option<u8> {
+    match (path, id) {
+        // FileMetaData
+        ([], 1) => Some(I32),
+        ([], 2 | 4 | 5 | 7) => Some(LIST),
+        ([], 3) => Some(I64),
+        ([], 6) => Some(BINARY),
+        // SchemaElement
+        ([2], 1..=3 | 5..=9) => Some(I32),
+        ([2], 4) => Some(BINARY),
+        ([2], 10) => Some(STRUCT),
+        // RowGroup
+        ([4], 1 | 4) => Some(LIST),
+        ([4], 2 | 3) => Some(I64),
+        // ColumnChunk
+        ([4, 1], 1) => Some(BINARY),
+        ([4, 1], 2 | 4 | 6) => Some(I64),
+        ([4, 1], 3) => Some(STRUCT),
+        ([4, 1], 5 | 7) => Some(I32),
+        // ColumnMetaData
+        ([4, 1, 3], 1 | 4 | 15) => Some(I32),
+        ([4, 1, 3], 2 | 3 | 8) => Some(LIST),
+        ([4, 1, 3], 5..=7 | 9..=11 | 14) => Some(I64),
+        ([4, 1, 3], 12) => Some(STRUCT),
+        // Statistics
+        ([4, 1, 3, 12], 1 | 2 | 5 | 6) => Some(BINARY),
+        ([4, 1, 3, 12], 3 | 4) => Some(I64),
+        ([4, 1, 3, 12], 7 | 8) => Some(BOOL),
+        // KeyValue (file and column)
+        ([5] | [4, 1, 3, 8], 1 | 2) => Some(BINARY),
+        _ => None,
+    }
+}
+
+/// PageHeader and its page kinds.
+fn page_type(path: &[i16], id: i16) -> Option<u8> {
+    match (path, id) {
+        ([], 1..=4) => Some(I32),
+        ([], 5..=8) => Some(STRUCT),
+        // DataPageHeader
+        ([5], 1..=4) => Some(I32),
+        ([5], 5) => Some(STRUCT),
+        // DictionaryPageHeader
+        ([7], 1 | 2) => Some(I32),
+        ([7], 3) => Some(BOOL),
+        // DataPageHeaderV2
+        ([8], 1..=6) => Some(I32),
+        ([8], 7) => Some(BOOL),
+        ([8], 8) => Some(STRUCT),
+        _ => None,
+    }
+}
+
 type Visit<'v> = &'v mut dyn FnMut(&[i16], Option<i64>) -> Result<(), String>;
 
 struct Walk<'a, 'v> {
     buf: &'a [u8],
     at: usize,
     path: Vec<i16>,
+    types: Types,
     visit: Visit<'v>,
 }
 
@@ -298,6 +364,17 @@ impl Walk<'_, '_> {
                         0 => self.int()? as i16, // an id that does not fit the delta
                         d => id.wrapping_add(i16::from(d)),
                     };
+                    if let Some(want) = (self.types)(&self.path, id) {
+                        // Polars reads a known field as its type whatever the header says,
+                        // so a field of another type would be read differently there.
+                        let same = want == ft || (want <= 2 && ft <= 2);
+                        if !same {
+                            return Err(format!(
+                                "field {id} at byte {} has Thrift type {ft}, not {want}",
+                                self.at
+                            ));
+                        }
+                    }
                     self.path.push(id);
                     let r = self.value(ft, depth + 1);
                     self.path.pop();
@@ -323,11 +400,21 @@ mod tests {
 
     #[test]
     fn a_footer_that_fits_passes() {
-        // field 1 i32 = 1; field 2 list<i32> of 2; field 3 i64 = 2 rows; field 5 string "ab"
+        // field 1 i32 = 1; field 2 list<i32> of 2; field 3 i64 = 2 rows; field 6 string "ab"
         let footer = [
-            0x15, 0x02, 0x19, 0x25, 0x02, 0x04, 0x16, 0x04, 0x28, 0x02, b'a', b'b', 0x00,
+            0x15, 0x02, 0x19, 0x25, 0x02, 0x04, 0x16, 0x04, 0x38, 0x02, b'a', b'b', 0x00,
         ];
         assert_eq!(check(&file(&footer)), Ok(()));
+    }
+
+    #[test]
+    fn a_known_field_of_another_type_is_refused() {
+        // num_rows (field 3) declared a boolean: Polars would read the next bytes as a varint.
+        let e = check(&file(&[0x31, 0x04, 0x00])).unwrap_err();
+        assert!(
+            e.contains("field 3 at byte 1 has Thrift type 1, not 6"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -379,7 +466,8 @@ mod tests {
 
     #[test]
     fn deep_nesting_is_refused_without_recursing_further() {
-        let footer = vec![0x1c; 100_000];
+        // field 20 (long form, zigzag 40), a struct, in a struct, ...
+        let footer = [0x0c, 0x28].repeat(50_000);
         assert!(check(&file(&footer)).unwrap_err().contains("nested deeper"));
     }
 }
