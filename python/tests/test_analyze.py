@@ -44,7 +44,7 @@ def test_tables_equal_the_command_line(name, args, kwargs, which, request, work)
 def test_all_runs_every_analysis(rec2):
     t = softjam.analyze.all(softjam.open(rec2))
     for name in ["decay", "decay_fits", "speeds", "fields", "correlation", "l_star", "msd",
-                 "msd_nu", "tracer_signals", "joint_histogram"]:
+                 "msd_nu", "msd_crossing", "tracer_signals", "joint_histogram"]:
         assert name in t and t[name].height > 0, name
     assert any("v_rms ~ t^-" in n for n in t.notes)
 

@@ -17,6 +17,16 @@ pub mod threshold;
 /// The version written into every table's metadata (the workspace's).
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
+/// What an analysis of this kind writes, where it changed since the first release: a part of
+/// the pipeline's analysis keys, so that results cached before the change are made again.
+pub fn revision(kind: &str) -> Option<&'static str> {
+    match kind {
+        // The `msd_crossing` table.
+        "msd" => Some("tables-2"),
+        _ => None,
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum AnalysisError {
     #[error("invalid `{field}` = {value}: {allowed}")]

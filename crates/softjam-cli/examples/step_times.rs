@@ -11,7 +11,9 @@ fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     let radii = species_radii(n);
     let l = box_length(2, &radii, 0.9);
     let pos = uniform_positions::<2>(n, l, 0);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build()?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
     pool.install(|| -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         let mut sys = System::new(PeriodicBox::<2>::new(l), &pos, &radii, 0.3)?;
         for _ in 0..100 {

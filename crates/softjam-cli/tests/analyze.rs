@@ -87,6 +87,7 @@ fn all_writes_every_table_with_provenance() {
         "l_star",
         "msd",
         "msd_nu",
+        "msd_crossing",
         "tracer_signals",
         "joint_histogram",
     ] {

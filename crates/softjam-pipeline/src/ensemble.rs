@@ -221,24 +221,10 @@ fn nearest(x: &[f64], y: &[f64], t: f64) -> Option<f64> {
         .map(|p| *p.1)
 }
 
-/// The lag at which ν(Δt) first falls through 1, interpolated linearly in log Δt between the
-/// two lags that bracket it (the first sample below 1 alone would round every run to the
-/// frame spacing, and seeds to one value); NaN when no pair of lags brackets it.
-pub fn nu_crossing(curve: &[(f64, f64)]) -> f64 {
-    curve
-        .windows(2)
-        .find(|w| w[0].1 >= 1.0 && w[1].1 < 1.0 && w[0].0 > 0.0 && w[1].0 > 0.0)
-        .map_or(f64::NAN, |w| {
-            let (x0, x1) = (w[0].0.log10(), w[1].0.log10());
-            let f = (w[0].1 - 1.0) / (w[0].1 - w[1].1);
-            10f64.powf(x0 + f * (x1 - x0))
-        })
-}
-
 /// Per run, the numbers the ensemble table compares: α of v_rms and of −dV/dt and V at the
 /// end (decay), γ of l*(χ_v) (correlate), the mean and spread of log10 |v| at the frame
 /// nearest `t_ref` (speeds), the MSD at the waiting time and lag nearest `t_ref` and the lag
-/// where ν falls through 1 at that waiting time (msd, [`nu_crossing`]).
+/// where ν falls through 1 at that waiting time (msd's `msd_crossing`).
 fn values(
     plan: &Plan,
     table_dir: &impl Fn(&str) -> PathBuf,
@@ -326,20 +312,15 @@ fn values(
                     if let Some(v) = nearest(&d, &m, t_ref) {
                         push("msd_at_t_ref", v);
                     }
-                    let p = dir.join("msd_nu.parquet");
+                    let p = dir.join("msd_crossing.parquet");
                     let df = read_df(&p)?;
-                    let (tw2, dt2, nu) = (
+                    let (tw2, lag) = (
                         column_f64(&df, "t_w", &p)?,
-                        column_f64(&df, "dt", &p)?,
-                        column_f64(&df, "nu", &p)?,
+                        column_f64(&df, "nu_below_1_lag", &p)?,
                     );
-                    let curve: Vec<(f64, f64)> = tw2
-                        .iter()
-                        .zip(dt2.iter().zip(&nu))
-                        .filter(|(a, _)| **a == w)
-                        .map(|(_, (d, n))| (*d, *n))
-                        .collect();
-                    push("nu_below_1_lag_at_t_ref", nu_crossing(&curve));
+                    if let Some(v) = tw2.iter().zip(&lag).find(|(a, _)| **a == w) {
+                        push("nu_below_1_lag_at_t_ref", *v.1);
+                    }
                 }
             }
             _ => {}
@@ -442,15 +423,6 @@ mod tests {
             df.column("t").expect("t").f64().expect("f64").get(2),
             Some(3.0)
         );
-    }
-
-    #[test]
-    fn nu_crossing_interpolates_in_log_lag() {
-        // ν = 1.5 at Δt = 10 and 0.5 at Δt = 1000: halfway in log Δt is 100.
-        let c = [(1.0, 1.8), (10.0, 1.5), (1000.0, 0.5), (1e4, 0.3)];
-        assert!((nu_crossing(&c) - 100.0).abs() < 1e-9);
-        assert!(nu_crossing(&[(1.0, 0.9), (10.0, 0.5)]).is_nan());
-        assert!(nu_crossing(&[(1.0, 1.9), (10.0, 1.5)]).is_nan());
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! (each particle's displacement between two frames).
 
 use super::{select_times, Job, Recording, Sink};
-use crate::msd::AgingMsd;
+use crate::msd::{crossings, AgingMsd};
 use crate::table::{col, frame};
 use crate::{invalid, AnalysisError};
 use softjam_core::{Frame, Vector};
@@ -13,7 +13,8 @@ pub struct MsdOptions {
     pub waiting: Vec<f64>,
 }
 
-/// Tables `msd` (per t_w and lag Δt, with the collapse variable Δt·√⟨v²⟩) and `msd_nu`.
+/// Tables `msd` (per t_w and lag Δt, with the collapse variable Δt·√⟨v²⟩), `msd_nu`, and
+/// `msd_crossing` (per t_w, the lag where ν falls through 1).
 pub fn msd(rec: &Recording, o: &MsdOptions, sink: &mut dyn Sink) -> Result<(), AnalysisError> {
     let all = rec.select(&[], "times")?;
     let job = rec.job(
@@ -78,6 +79,26 @@ fn msd_dim<const D: usize>(
             col("t_w", nu.iter().map(|r| r.t_w).collect::<Vec<_>>()),
             col("dt", nu.iter().map(|r| r.dt).collect::<Vec<_>>()),
             col("nu", nu.iter().map(|r| r.nu).collect::<Vec<_>>()),
+        ])?,
+    )?;
+    let cross = crossings(&nu);
+    job.save(
+        sink,
+        "msd_crossing",
+        frame(vec![
+            col("t_w", cross.iter().map(|r| r.t_w).collect::<Vec<_>>()),
+            col(
+                "nu_first",
+                cross.iter().map(|r| r.nu_first).collect::<Vec<_>>(),
+            ),
+            col(
+                "dt_first",
+                cross.iter().map(|r| r.dt_first).collect::<Vec<_>>(),
+            ),
+            col(
+                "nu_below_1_lag",
+                cross.iter().map(|r| r.dt_cross).collect::<Vec<_>>(),
+            ),
         ])?,
     )
 }

@@ -403,7 +403,10 @@ impl Pipeline {
                 ));
             }
             for r in &runs {
-                let key = hash(&["analysis", &r.key, &a.kind, &a.args.join("\u{1f}")]);
+                let args = a.args.join("\u{1f}");
+                let mut parts = vec!["analysis", &r.key, &a.kind, &args];
+                parts.extend(softjam_analysis::revision(&a.kind));
+                let key = hash(&parts);
                 analyses.push(AnalysisItem {
                     key,
                     run_key: r.key.clone(),
