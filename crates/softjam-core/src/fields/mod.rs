@@ -349,22 +349,31 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     let sweep = |c: usize, acc: &[[AtomicU64; D]]| {
         let mut guard = chunks[c].lock().expect("one claim per chunk");
         let (out, xs, ims) = &mut *guard;
-        let change2 = take_forces(&acc[c * CHUNK..], out);
-        let (f2sum, f2max) = force_sums(out);
+        // One pass: take the force, its sums (in particle order, as `take_forces` and
+        // `force_sums` add them) and the move, while the particle is in registers.
+        let (mut change2, mut f2sum, mut f2max) = (0.0f64, 0.0f64, 0.0f64);
         let mut m = Moved::default();
         let at = c * CHUNK;
-        for (k, ((x, im), f)) in xs
-            .iter_mut()
-            .zip(ims.iter_mut())
-            .zip(out.iter())
-            .enumerate()
-        {
+        let acc = &acc[at..at + out.len()];
+        let (old, xb) = (&old[at..at + out.len()], &xb[at..at + out.len()]);
+        for k in 0..out.len() {
+            let (o, a) = (&mut out[k], &acc[k]);
+            let mut d2 = 0.0;
             let mut step = [0.0; D];
-            for a in 0..D {
-                step[a] = dt * f[a];
+            for c in 0..D {
+                let f = f64::from_bits(a[c].load(Relaxed));
+                a[c].store(0, Relaxed);
+                let d = f - o[c];
+                d2 += d * d;
+                o[c] = f;
+                step[c] = dt * f;
             }
-            *x = old[at + k];
-            m.push(euler_move(bx, x, im, &step, &xb[at + k]));
+            change2 = crate::max(change2, d2);
+            let f2 = crate::dot(o, o);
+            f2sum += f2;
+            f2max = crate::max(f2max, f2);
+            xs[k] = old[k];
+            m.push(euler_move(bx, &mut xs[k], &mut ims[k], &step, &xb[k]));
         }
         let _ = particle_sums[c].set((f2sum, f2max, change2, m));
     };
