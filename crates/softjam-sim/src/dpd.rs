@@ -57,6 +57,30 @@ pub struct Solve {
     pub converged: bool,
 }
 
+impl Solve {
+    /// No solve yet: what [`Solve::and`] starts from.
+    pub fn none() -> Solve {
+        Solve {
+            iterations: 0,
+            residual: 0.0,
+            converged: true,
+        }
+    }
+
+    /// Two solves as one: iterations added, the larger residual, both converged.
+    pub fn and(self, other: Solve) -> Solve {
+        Solve {
+            iterations: self.iterations.saturating_add(other.iterations),
+            residual: if other.residual > self.residual || other.residual.is_nan() {
+                other.residual
+            } else {
+                self.residual
+            },
+            converged: self.converged && other.converged,
+        }
+    }
+}
+
 /// The solver's buffers, kept between steps so that a step does not allocate.
 #[derive(Clone, Debug, Default)]
 pub struct Solver<const D: usize> {

@@ -80,7 +80,21 @@ pub(crate) fn run<const D: usize>(
         }
         let target = frames.next_after(t).map_or(c.t_end, |f| f.min(c.t_end));
         let rebuilds = sys.rebuilds();
+        // The power of this configuration, before the stages' solves replace it.
+        let power = sys.drag_solve().map(|(_, p)| p / n);
+        sys.drag_tally_reset();
         let taken = take_step(sys, k, &mut ctl, rho, t, target)?;
+        // As in an Euler row, the CG columns are of the step that leaves this row (here every
+        // solve of its attempts), and a solve that missed its tolerance stops the run.
+        let solves = sys.drag_tally();
+        if let Some(s) = solves.filter(|s| !s.converged) {
+            return Err(SimError::Drag {
+                step,
+                t,
+                iterations: s.iterations,
+                residual: s.residual,
+            });
+        }
         let s = match taken {
             Ok(s) => s,
             Err(Failure::StepTooSmall { rejected, .. }) => {
@@ -97,7 +111,12 @@ pub(crate) fn run<const D: usize>(
                 });
             }
         };
-        let d = row(s.h, sums, rebuilds);
+        let mut d = row(s.h, sums, rebuilds);
+        if let (Some(solves), Some(power)) = (solves, power) {
+            d.power = power;
+            d.cg_iterations = solves.iterations;
+            d.cg_residual = solves.residual;
+        }
         let emitted = out.diagnostics(&d, false)?;
         let pending = if emitted { 0 } else { arrived.rejected };
         arrived = StepState {

@@ -61,6 +61,9 @@ pub(crate) struct Drag<const D: usize> {
     /// The velocities before this evaluation: the solver's start and Euler's error estimate.
     prev: Vec<Vector<D>>,
     last: crate::dpd::Solve,
+    /// The solves since [`System::drag_tally_reset`]: iterations added, the largest final
+    /// residual, and whether all converged (a stabilized step solves once per stage).
+    tally: crate::dpd::Solve,
     /// Σ_i F_i·v_i of the last evaluation.
     power: f64,
     /// Start the next solve from v = 0 instead of the last velocities (then its result depends
@@ -165,6 +168,7 @@ impl<const D: usize> System<D> {
                 other: Vec::new(),
                 prev: Vec::new(),
                 last: Default::default(),
+                tally: crate::dpd::Solve::none(),
                 power: 0.0,
                 cold: false,
             })
@@ -174,6 +178,19 @@ impl<const D: usize> System<D> {
     /// The last drag solve and Σ_i F_i·v_i, when the run uses the DPD drag.
     pub fn drag_solve(&self) -> Option<(crate::dpd::Solve, f64)> {
         self.dpd.as_ref().map(|d| (d.last, d.power))
+    }
+
+    /// Starts a new tally of the DPD solves (see [`Self::drag_tally`]).
+    pub fn drag_tally_reset(&mut self) {
+        if let Some(d) = self.dpd.as_mut() {
+            d.tally = crate::dpd::Solve::none();
+        }
+    }
+
+    /// With DPD drag, the solves since the last [`Self::drag_tally_reset`] as one: their
+    /// iterations added, the largest final residual, and whether every one converged.
+    pub fn drag_tally(&self) -> Option<crate::dpd::Solve> {
+        self.dpd.as_ref().map(|d| d.tally)
     }
 
     /// The forces of the last evaluation: `forces` itself for solvent drag, kept aside for DPD.
@@ -211,6 +228,7 @@ impl<const D: usize> System<D> {
             &self.forces,
             &mut d.other,
         );
+        d.tally = d.tally.and(d.last);
         std::mem::swap(&mut self.forces, &mut d.other);
         let parts: Vec<[f64; 4]> = self
             .forces

@@ -475,3 +475,65 @@ fn a_stabilized_dpd_run_is_thread_independent_and_agrees_with_euler() {
     );
     assert!(((vr - ve) / ve).abs() < 0.02, "V(20): rkc {vr}, euler {ve}");
 }
+
+/// A stabilized DPD step solves once per stage: its row carries those solves' iterations
+/// added, the largest final residual (within the tolerance) and the power, as an Euler row
+/// carries its one solve; and a solve that misses the tolerance stops the run with the
+/// error that names it, instead of going into a stage unconverged.
+#[test]
+fn a_stabilized_dpd_step_reports_its_solves_and_stops_on_one_that_fails() {
+    let go = |max_iterations: u32| {
+        let mut c = RunConfig {
+            integrator: softjam_sim::IntegratorKind::Rkc,
+            n: 1024,
+            phi: 0.9,
+            seed: 2,
+            t_end: 20.0,
+            drag: DragKind::Dpd,
+            ..RunConfig::default()
+        };
+        c.dpd.zeta0 = 0.05;
+        c.dpd.max_iterations = max_iterations;
+        let plan = c.validate().expect("valid config");
+        let conf = configuration::<2>(&plan).expect("configuration");
+        let mut sys = initial_system(&plan, &conf).expect("system");
+        let mut keep = Keep::default();
+        let r = run(
+            &plan,
+            &mut sys,
+            &Schedule::new(vec![20.0]),
+            &mut [&mut keep],
+            &AtomicBool::new(false),
+            Default::default(),
+        );
+        (r, keep)
+    };
+    let (r, keep) = go(10_000);
+    r.expect("run");
+    let d = &keep.diags;
+    let steps = &d[..d.len() - 1];
+    assert!(steps.len() > 5);
+    for (k, row) in steps.iter().enumerate() {
+        // Each step solves at least once per stage; the next row's stages are this step's.
+        let stages = d[k + 1].stages;
+        assert!(stages >= 1, "row {k}: {stages} stages");
+        assert!(
+            row.cg_iterations >= stages,
+            "row {k}: {} iterations for {stages} stages",
+            row.cg_iterations
+        );
+        assert!(
+            row.cg_residual <= 1e-6,
+            "row {k}: residual {}",
+            row.cg_residual
+        );
+        assert!(
+            row.power.is_finite() && row.power > 0.0,
+            "row {k}: power {}",
+            row.power
+        );
+    }
+    let (r, _) = go(2);
+    let e = r.expect_err("two CG iterations cannot reach 1e-6");
+    assert!(e.to_string().contains("did not converge"), "{e}");
+}
