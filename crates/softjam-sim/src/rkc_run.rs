@@ -5,7 +5,7 @@
 use crate::config::{Plan, Rkc};
 use crate::rkc::{take_step, Controller, Failure};
 use crate::run::{
-    diagnostics, interrupted_summary, Outputs, RunSummary, SimError, Start, StopReason,
+    diagnostics, interrupted_summary, put_drag, Outputs, RunSummary, SimError, Start, StopReason,
 };
 use crate::schedule::Schedule;
 use crate::system::System;
@@ -88,12 +88,7 @@ pub(crate) fn run<const D: usize>(
         // solve of its attempts), and a solve that missed its tolerance stops the run.
         let solves = sys.drag_tally();
         if let Some(s) = solves.filter(|s| !s.converged) {
-            return Err(SimError::Drag {
-                step,
-                t,
-                iterations: s.iterations,
-                residual: s.residual,
-            });
+            return Err(SimError::unconverged(step, t, s));
         }
         let s = match taken {
             Ok(s) => s,
@@ -113,9 +108,7 @@ pub(crate) fn run<const D: usize>(
         };
         let mut d = row(s.h, sums, rebuilds);
         if let (Some(solves), Some(power)) = (solves, power) {
-            d.power = power;
-            d.cg_iterations = solves.iterations;
-            d.cg_residual = solves.residual;
+            put_drag(&mut d, solves, power);
         }
         let emitted = out.diagnostics(&d, false)?;
         let pending = if emitted { 0 } else { arrived.rejected };

@@ -339,18 +339,30 @@ fn drag_columns<const D: usize>(
 ) -> Result<(), SimError> {
     if let Some((solve, power)) = sys.drag_solve() {
         if !solve.converged {
-            return Err(SimError::Drag {
-                step: d.step,
-                t: d.t,
-                iterations: solve.iterations,
-                residual: solve.residual,
-            });
+            return Err(SimError::unconverged(d.step, d.t, solve));
         }
-        d.power = power / n;
-        d.cg_iterations = solve.iterations;
-        d.cg_residual = solve.residual;
+        put_drag(d, solve, power / n);
     }
     Ok(())
+}
+
+/// A row's DPD columns: the power (1/N) Σ F·v and what the solves took.
+pub(crate) fn put_drag(d: &mut Diagnostics, solve: crate::dpd::Solve, power: f64) {
+    d.power = power;
+    d.cg_iterations = solve.iterations;
+    d.cg_residual = solve.residual;
+}
+
+impl SimError {
+    /// A DPD solve that missed its tolerance at (step, t).
+    pub(crate) fn unconverged(step: u64, t: f64, solve: crate::dpd::Solve) -> SimError {
+        SimError::Drag {
+            step,
+            t,
+            iterations: solve.iterations,
+            residual: solve.residual,
+        }
+    }
 }
 
 /// What an Euler step of Δt leaves for the next row.

@@ -247,13 +247,13 @@ fn dpd_run(zeta0: f64, threads: usize, n: u64, t_end: f64) -> Keep {
     dpd_run_with(zeta0, threads, n, t_end, softjam_sim::IntegratorKind::Euler)
 }
 
-fn dpd_run_with(
+/// A DPD run of N packed at φ = 0.9 (seed 2) to `t_end`.
+fn dpd_config(
     zeta0: f64,
-    threads: usize,
     n: u64,
     t_end: f64,
     integrator: softjam_sim::IntegratorKind,
-) -> Keep {
+) -> RunConfig {
     let mut c = RunConfig {
         integrator,
         n,
@@ -264,7 +264,19 @@ fn dpd_run_with(
         ..RunConfig::default()
     };
     c.dpd.zeta0 = zeta0;
-    let plan = c.validate().expect("valid config");
+    c
+}
+
+fn dpd_run_with(
+    zeta0: f64,
+    threads: usize,
+    n: u64,
+    t_end: f64,
+    integrator: softjam_sim::IntegratorKind,
+) -> Keep {
+    let plan = dpd_config(zeta0, n, t_end, integrator)
+        .validate()
+        .expect("valid config");
     let frames = Schedule::new(vec![t_end / 10.0, t_end / 2.0, t_end]);
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
@@ -483,16 +495,7 @@ fn a_stabilized_dpd_run_is_thread_independent_and_agrees_with_euler() {
 #[test]
 fn a_stabilized_dpd_step_reports_its_solves_and_stops_on_one_that_fails() {
     let go = |max_iterations: u32| {
-        let mut c = RunConfig {
-            integrator: softjam_sim::IntegratorKind::Rkc,
-            n: 1024,
-            phi: 0.9,
-            seed: 2,
-            t_end: 20.0,
-            drag: DragKind::Dpd,
-            ..RunConfig::default()
-        };
-        c.dpd.zeta0 = 0.05;
+        let mut c = dpd_config(0.05, 1024, 20.0, softjam_sim::IntegratorKind::Rkc);
         c.dpd.max_iterations = max_iterations;
         let plan = c.validate().expect("valid config");
         let conf = configuration::<2>(&plan).expect("configuration");

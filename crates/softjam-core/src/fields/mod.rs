@@ -288,17 +288,24 @@ pub fn finish_sums(pair: &PairTotals, chunks: &[ParticleSums]) -> ForceSums {
 fn take_forces<const D: usize>(acc: &[[AtomicU64; D]], out: &mut [Vector<D>]) -> f64 {
     let mut change2 = 0.0f64;
     for (o, a) in out.iter_mut().zip(acc) {
-        let mut d2 = 0.0;
-        for c in 0..D {
-            let f = f64::from_bits(a[c].load(Relaxed));
-            a[c].store(0, Relaxed);
-            let d = f - o[c];
-            d2 += d * d;
-            o[c] = f;
-        }
-        change2 = crate::max(change2, d2);
+        change2 = crate::max(change2, take_force(a, o));
     }
     change2
+}
+
+/// One particle's summed force out of its accumulator into `o`, leaving the accumulator zero;
+/// returns |new − old|².
+#[inline(always)]
+fn take_force<const D: usize>(a: &[AtomicU64; D], o: &mut Vector<D>) -> f64 {
+    let mut d2 = 0.0;
+    for c in 0..D {
+        let f = f64::from_bits(a[c].load(Relaxed));
+        a[c].store(0, Relaxed);
+        let d = f - o[c];
+        d2 += d * d;
+        o[c] = f;
+    }
+    d2
 }
 
 /// What [`force_pass_and_move`] needs to move the particles.
@@ -357,18 +364,9 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
         let acc = &acc[at..at + out.len()];
         let (old, xb) = (&old[at..at + out.len()], &xb[at..at + out.len()]);
         for k in 0..out.len() {
-            let (o, a) = (&mut out[k], &acc[k]);
-            let mut d2 = 0.0;
-            let mut step = [0.0; D];
-            for c in 0..D {
-                let f = f64::from_bits(a[c].load(Relaxed));
-                a[c].store(0, Relaxed);
-                let d = f - o[c];
-                d2 += d * d;
-                o[c] = f;
-                step[c] = dt * f;
-            }
-            change2 = crate::max(change2, d2);
+            let o = &mut out[k];
+            change2 = crate::max(change2, take_force(&acc[k], o));
+            let step: Vector<D> = std::array::from_fn(|c| dt * o[c]);
             let f2 = crate::dot(o, o);
             f2sum += f2;
             f2max = crate::max(f2max, f2);
