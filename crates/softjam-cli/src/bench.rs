@@ -47,6 +47,9 @@ pub struct BenchArgs {
     /// at N = 2^18).
     #[arg(long, value_delimiter = ',', default_value = "0.1,0.01,0")]
     pub zeta0: Vec<f64>,
+    /// `drag`: the CG tolerances of the DPD rows (default: the run file's, `dpd.tolerance`).
+    #[arg(long, value_delimiter = ',')]
+    pub tolerance: Vec<f64>,
 }
 
 #[derive(Serialize, Debug, Clone)]
@@ -270,11 +273,16 @@ pub struct DragRow {
     pub n: usize,
     pub threads: usize,
     pub drag: String,
+    /// The CG tolerance of a DPD row (None for the solvent drag).
+    pub tolerance: Option<f64>,
     pub steps: usize,
     pub particle_steps_per_s: f64,
     /// Seconds per step over the solvent drag's at the same N and threads.
     pub cost_vs_solvent: f64,
     pub cg_iterations_per_step: f64,
+    /// The mean over the timed steps of |F − A v₀| / |F| at the solve's start from the last
+    /// step's velocities: what is left for CG to do.
+    pub cg_start_residual: f64,
     /// Timed steps whose solve met the tolerance within `max_iterations` (the others stop
     /// there, and the step goes on with that iterate).
     pub converged_steps: usize,
@@ -284,10 +292,11 @@ pub struct DragRow {
 fn drag_row(
     n: usize,
     threads: usize,
-    zeta0: Option<f64>,
+    dpd: Option<(f64, f64)>,
     steps: usize,
     solvent_s: Option<f64>,
 ) -> Result<DragRow> {
+    let zeta0 = dpd.map(|(z, _)| z);
     let phi = 0.9;
     let radii = species_radii(n);
     let l = box_length(2, &radii, phi);
@@ -300,13 +309,14 @@ fn drag_row(
         for _ in 0..(10.0 / DT) as usize {
             sys.forces_and_advance(DT)?;
         }
-        sys.set_drag(zeta0.map(|zeta0| softjam_sim::dpd::Params {
+        sys.set_drag(dpd.map(|(zeta0, tolerance)| softjam_sim::dpd::Params {
             zeta0,
+            tolerance,
             ..default_dpd()
         }));
         // One step first, so that the timed ones start warm (the solver's rows are built).
         sys.forces_and_advance(DT)?;
-        let (mut iterations, mut converged) = (0u64, 0usize);
+        let (mut iterations, mut converged, mut start) = (0u64, 0usize, 0.0);
         let t0 = Instant::now();
         for _ in 0..steps {
             sys.forces_and_advance(DT)?;
@@ -314,6 +324,7 @@ fn drag_row(
                 Some((s, _)) => {
                     iterations += u64::from(s.iterations);
                     converged += usize::from(s.converged);
+                    start += s.start_residual;
                 }
                 None => converged += 1,
             }
@@ -324,10 +335,12 @@ fn drag_row(
             n,
             threads,
             drag: zeta0.map_or("solvent".into(), |z| format!("dpd zeta0={z}")),
+            tolerance: dpd.map(|(_, t)| t),
             steps,
             particle_steps_per_s: n as f64 / s_per_step,
             cost_vs_solvent: solvent_s.map_or(1.0, |s| s_per_step / s),
             cg_iterations_per_step: iterations as f64 / steps as f64,
+            cg_start_residual: start / steps as f64,
             converged_steps: converged,
             state_bytes_per_particle: sys.bytes() as f64 / n as f64,
         })
@@ -350,6 +363,14 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
     if let Some(z) = args.zeta0.iter().find(|z| !(z.is_finite() && **z >= 0.0)) {
         anyhow::bail!("invalid `--zeta0` = {z}: every background drag must be finite and ≥ 0");
     }
+    if let Some(t) = args.tolerance.iter().find(|t| !(**t > 0.0 && **t < 1.0)) {
+        anyhow::bail!("invalid `--tolerance` = {t}: every CG tolerance must be in (0, 1)");
+    }
+    let tolerances = if args.tolerance.is_empty() {
+        vec![default_dpd().tolerance]
+    } else {
+        args.tolerance.clone()
+    };
     let sizes: Vec<usize> = if args.quick {
         vec![1 << 12]
     } else {
@@ -358,14 +379,16 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
     let steps = args.steps.min(20);
     if !args.json {
         println!(
-            "{:<6} {:>8} {:>7} {:<18} {:>14} {:>10} {:>12} {:>10} {:>10}",
+            "{:<6} {:>8} {:>7} {:<18} {:>9} {:>14} {:>10} {:>12} {:>10} {:>10} {:>10}",
             "drag",
             "N",
             "threads",
             "kind",
+            "tolerance",
             "part-steps/s",
             "cost",
             "CG it/step",
+            "CG start",
             "converged",
             "state B/N"
         );
@@ -376,21 +399,26 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
             let base = n as f64 / solvent.particle_steps_per_s;
             let mut rows = vec![solvent];
             for &zeta0 in &args.zeta0 {
-                rows.push(drag_row(n, th, Some(zeta0), steps, Some(base))?);
+                for &tol in &tolerances {
+                    rows.push(drag_row(n, th, Some((zeta0, tol)), steps, Some(base))?);
+                }
             }
             for r in rows {
                 if args.json {
                     println!("{}", serde_json::to_string(&r)?);
                 } else {
                     println!(
-                        "{:<6} {:>8} {:>7} {:<18} {:>14.3e} {:>9.1}x {:>12.1} {:>10} {:>10.1}",
+                        "{:<6} {:>8} {:>7} {:<18} {:>9} {:>14.3e} {:>9.1}x {:>12.1} {:>10} {:>10} {:>10.1}",
                         r.protocol,
                         r.n,
                         r.threads,
                         r.drag,
+                        r.tolerance.map_or("–".into(), |t| format!("{t:e}")),
                         r.particle_steps_per_s,
                         r.cost_vs_solvent,
                         r.cg_iterations_per_step,
+                        r.tolerance
+                            .map_or("–".into(), |_| format!("{:.2e}", r.cg_start_residual)),
                         format!("{}/{}", r.converged_steps, r.steps),
                         r.state_bytes_per_particle
                     );

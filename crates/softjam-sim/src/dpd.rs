@@ -54,6 +54,9 @@ pub struct Solve {
     pub iterations: u32,
     /// |F − A v| / |F| at the end (0 when F = 0).
     pub residual: f64,
+    /// |F − A v₀| / |F| of the starting guess v₀ (the last velocities, or 0): how much the
+    /// warm start saved.
+    pub start_residual: f64,
     pub converged: bool,
 }
 
@@ -63,11 +66,13 @@ impl Solve {
         Solve {
             iterations: 0,
             residual: 0.0,
+            start_residual: 0.0,
             converged: true,
         }
     }
 
-    /// Two solves as one: iterations added, the larger residual, both converged.
+    /// Two solves as one: iterations added, the larger residual (final and start), both
+    /// converged.
     pub fn and(self, other: Solve) -> Solve {
         Solve {
             iterations: self.iterations.saturating_add(other.iterations),
@@ -75,6 +80,13 @@ impl Solve {
                 other.residual
             } else {
                 self.residual
+            },
+            start_residual: if other.start_residual > self.start_residual
+                || other.start_residual.is_nan()
+            {
+                other.start_residual
+            } else {
+                self.start_residual
             },
             converged: self.converged && other.converged,
         }
@@ -140,11 +152,7 @@ impl<const D: usize> Solver<D> {
         let b_norm = dot(f, f).sqrt();
         if b_norm == 0.0 {
             v.iter_mut().for_each(|x| *x = [0.0; D]);
-            return Solve {
-                iterations: 0,
-                residual: 0.0,
-                converged: true,
-            };
+            return Solve::none();
         }
         if !precondition {
             v.iter_mut().for_each(|x| *x = [0.0; D]);
@@ -162,6 +170,7 @@ impl<const D: usize> Solver<D> {
             });
         let goal = params.tolerance * b_norm;
         let (mut rr, mut rz) = self.precondition(precondition);
+        let start_residual = rr.sqrt() / b_norm;
         if precondition {
             self.p.clone_from(&self.z);
         } else {
@@ -199,6 +208,7 @@ impl<const D: usize> Solver<D> {
         Solve {
             iterations,
             residual,
+            start_residual,
             converged: residual <= params.tolerance,
         }
     }
