@@ -1,7 +1,8 @@
 """How many iterations the DPD drag's linear system needs under other preconditioners.
 
-Builds A = ζ Σ_contacts n̂n̂ᵀ ⊗ (e_i − e_j)(e_i − e_j)ᵀ + ζ₀ I (the `contact` weight, ζ = 1)
-and a compatible right-hand side F = Σ central pair forces from one frame of a recording, and
+Builds A = ζ Σ_pairs n̂n̂ᵀ ⊗ (e_i − e_j)(e_i − e_j)ᵀ + ζ₀ I over the pairs with
+r < R_i + R_j + range (the `contact` weight, ζ = 1, `dpd.range`) and a compatible right-hand
+side F = Σ central pair forces (pairs in contact) from one frame of a recording, and
 counts preconditioned CG iterations to a relative residual from v = 0 with scipy:
 no preconditioner (what the simulator runs at ζ₀ = 0), 2×2 block Jacobi (what it runs at
 ζ₀ > 0), and smoothed-aggregation algebraic multigrid (pyamg) with translations and the
@@ -12,6 +13,10 @@ AMG iteration is several CG iterations of work; the table prints that estimate.
 Needs numpy, scipy, pyamg and the softjam package (`pip install pyamg` beside the package):
 
     python bench/dpd_preconditioners.py RECORDING.mcap T [--zeta0 0.1,0.01,0] [--tol 1e-6,1e-3]
+        [--range 0,0.1,0.2] [--quick]
+
+`--quick` leaves out the two Gauss–Seidel variants. The table also gives the solution's
+v_rms and v_max (from the first preconditioner, to the tolerance) against the force's rms.
 """
 
 import argparse
@@ -31,37 +36,44 @@ except ImportError as e:
     sys.exit(f"dpd_preconditioners.py needs numpy, scipy, pyamg and softjam: {e}")
 
 
-def system(path, t):
+def system(path, t, ranges):
     frame = softjam.open(path).frame(t)
     if frame.positions.shape[1] != 2:
         sys.exit("dpd_preconditioners.py: only d = 2 recordings")
     side = frame.box_side
     x, radii = frame.positions % side, frame.radii
     n = len(x)
-    pairs = cKDTree(x, boxsize=side).query_pairs(2 * radii.max(), output_type="ndarray")
+    reach = 2 * radii.max() + max(ranges)
+    pairs = cKDTree(x, boxsize=side).query_pairs(reach, output_type="ndarray")
     i, j = pairs[:, 0], pairs[:, 1]
     d = x[i] - x[j]
     d -= side * np.round(d / side)
     r = np.sqrt((d * d).sum(1))
     contact = radii[i] + radii[j]
-    keep = r < contact
-    i, j, d, r, contact = i[keep], j[keep], d[keep], r[keep], contact[keep]
-    nh = d / r[:, None]
-    m = len(i)
-    rows = np.repeat(np.arange(m), 4)
-    cols = np.stack([2 * i, 2 * i + 1, 2 * j, 2 * j + 1], 1).ravel()
-    vals = np.stack([nh[:, 0], nh[:, 1], -nh[:, 0], -nh[:, 1]], 1).ravel()
-    b = sp.csr_matrix((vals, (rows, cols)), shape=(m, 2 * n))
-    force = b.T @ (1.0 - r / contact)
-    stiffness = (b.T @ b).tocsr()
+
+    def incidence(keep):
+        ii, jj, nh = i[keep], j[keep], d[keep] / r[keep][:, None]
+        m = len(ii)
+        rows = np.repeat(np.arange(m), 4)
+        cols = np.stack([2 * ii, 2 * ii + 1, 2 * jj, 2 * jj + 1], 1).ravel()
+        vals = np.stack([nh[:, 0], nh[:, 1], -nh[:, 0], -nh[:, 1]], 1).ravel()
+        return sp.csr_matrix((vals, (rows, cols)), shape=(m, 2 * n))
+
+    touching = r < contact
+    force = incidence(touching).T @ (1.0 - r[touching] / contact[touching])
+    stiffness = {}
+    for rng in ranges:
+        keep = r < contact + rng
+        stiffness[rng] = ((incidence(keep).T @ incidence(keep)).tocsr(), 2 * keep.sum() / n)
     centred = x - x.mean(0)
     near_null = np.zeros((2 * n, 3))
     near_null[0::2, 0] = 1.0
     near_null[1::2, 1] = 1.0
     near_null[0::2, 2] = -centred[:, 1]
     near_null[1::2, 2] = centred[:, 0]
-    rattlers = n - len(np.unique(np.r_[i, j]))
-    print(f"N = {n}, contacts = {m}, z = {2 * m / n:.2f}, rattlers = {rattlers}, t = {frame.t}")
+    z = 2 * touching.sum() / n
+    print(f"N = {n}, contacts a particle z = {z:.2f}, t = {frame.t}, "
+          f"force rms {np.sqrt((force ** 2).sum() / n):.3e}")
     return stiffness, force, near_null
 
 
@@ -81,15 +93,20 @@ def main():
     ap.add_argument("t", type=float)
     ap.add_argument("--zeta0", default="0.1,0.01,0")
     ap.add_argument("--tol", default="1e-6,1e-3")
+    ap.add_argument("--range", default="0")
+    ap.add_argument("--quick", action="store_true")
     ap.add_argument("--max-iterations", type=int, default=20000)
     args = ap.parse_args()
-    stiffness, force, near_null = system(args.recording, args.t)
-    n = stiffness.shape[0] // 2
+    ranges = [float(r) for r in args.range.split(",")]
+    stiffness, force, near_null = system(args.recording, args.t, ranges)
+    n = force.shape[0] // 2
     sgs = ("gauss_seidel", {"sweep": "symmetric", "iterations": 2})
-    print("| ζ₀ | tolerance | preconditioner | iterations | products with A per iteration | seconds |")
-    print("|---|---|---|---|---|---|")
-    for zeta0 in [float(z) for z in args.zeta0.split(",")]:
-        a = (stiffness + zeta0 * sp.identity(2 * n)).tocsr()
+    print("| range | pairs a particle | ζ₀ | tolerance | preconditioner | iterations "
+          "| products with A per iteration | v_rms | v_max | seconds |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for rng, zeta0 in [(g, float(z)) for g in ranges for z in args.zeta0.split(",")]:
+        stiff, pairs = stiffness[rng]
+        a = (stiff + zeta0 * sp.identity(2 * n)).tocsr()
         # AMG needs a definite matrix to build its levels; the shift is far below ζ₀'s.
         shifted = (a + 1e-10 * sp.identity(2 * n)).tocsr() if zeta0 == 0 else a
         cases = [("none", lambda: None, 1.0)]
@@ -104,6 +121,8 @@ def main():
                 9,
             ),
         ]
+        if args.quick:
+            amg = amg[:1]
         for name, kw, sweeps in amg:
             def make(kw=kw, sweeps=sweeps):
                 ml = pyamg.smoothed_aggregation_solver(shifted, B=near_null, max_coarse=500, **kw)
@@ -116,11 +135,13 @@ def main():
                 work = work if work is not None else make.work
                 its = []
                 t0 = time.time()
-                _, info = sla.cg(a, force, rtol=tol, maxiter=args.max_iterations, M=m,
+                v, info = sla.cg(a, force, rtol=tol, maxiter=args.max_iterations, M=m,
                                  callback=lambda xk: its.append(1))
                 mark = "" if info == 0 else " (not converged)"
-                print(f"| {zeta0:g} | {tol:g} | {name} | {len(its)}{mark} | {work:.1f} | "
-                      f"{time.time() - t0:.1f} |", flush=True)
+                speed = np.sqrt((v.reshape(-1, 2) ** 2).sum(1))
+                print(f"| {rng:g} | {pairs:.2f} | {zeta0:g} | {tol:g} | {name} | {len(its)}{mark} "
+                      f"| {work:.1f} | {np.sqrt((speed ** 2).mean()):.3g} | {speed.max():.3g} "
+                      f"| {time.time() - t0:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -50,6 +50,10 @@ pub struct BenchArgs {
     /// `drag`: the CG tolerances of the DPD rows (default: the run file's, `dpd.tolerance`).
     #[arg(long, value_delimiter = ',')]
     pub tolerance: Vec<f64>,
+    /// `drag`: the drag's reaches beyond contact of the DPD rows (`dpd.range`, default the
+    /// run file's, 0); each must be below the skin, 0.3.
+    #[arg(long, value_delimiter = ',')]
+    pub range: Vec<f64>,
 }
 
 #[derive(Serialize, Debug, Clone)]
@@ -292,11 +296,10 @@ pub struct DragRow {
 fn drag_row(
     n: usize,
     threads: usize,
-    dpd: Option<(f64, f64)>,
+    dpd: Option<(f64, f64, f64)>,
     steps: usize,
     solvent_s: Option<f64>,
 ) -> Result<DragRow> {
-    let zeta0 = dpd.map(|(z, _)| z);
     let phi = 0.9;
     let radii = species_radii(n);
     let l = box_length(2, &radii, phi);
@@ -309,11 +312,18 @@ fn drag_row(
         for _ in 0..(10.0 / DT) as usize {
             sys.forces_and_advance(DT)?;
         }
-        sys.set_drag(dpd.map(|(zeta0, tolerance)| softjam_sim::dpd::Params {
-            zeta0,
-            tolerance,
-            ..default_dpd()
-        }));
+        sys.set_drag(
+            dpd.map(|(zeta0, tolerance, range)| softjam_sim::dpd::Params {
+                zeta0,
+                tolerance,
+                range,
+                ..default_dpd()
+            }),
+        );
+        if dpd.is_some_and(|(_, _, range)| range > 0.0) {
+            // The list then holds every pair within the drag's reach, as at a run's start.
+            sys.rebuild()?;
+        }
         // One step first, so that the timed ones start warm (the solver's rows are built).
         sys.forces_and_advance(DT)?;
         let (mut iterations, mut converged, mut start) = (0u64, 0usize, 0.0);
@@ -334,8 +344,14 @@ fn drag_row(
             protocol: "drag".into(),
             n,
             threads,
-            drag: zeta0.map_or("solvent".into(), |z| format!("dpd zeta0={z}")),
-            tolerance: dpd.map(|(_, t)| t),
+            drag: dpd.map_or("solvent".into(), |(z, _, range)| {
+                if range > 0.0 {
+                    format!("dpd zeta0={z} range={range}")
+                } else {
+                    format!("dpd zeta0={z}")
+                }
+            }),
+            tolerance: dpd.map(|(_, t, _)| t),
             steps,
             particle_steps_per_s: n as f64 / s_per_step,
             cost_vs_solvent: solvent_s.map_or(1.0, |s| s_per_step / s),
@@ -354,6 +370,7 @@ fn default_dpd() -> softjam_sim::dpd::Params {
         zeta: d.zeta,
         zeta0: d.zeta0,
         weight: d.weight,
+        range: d.range,
         tolerance: d.tolerance,
         max_iterations: d.max_iterations,
     }
@@ -366,6 +383,14 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
     if let Some(t) = args.tolerance.iter().find(|t| !(**t > 0.0 && **t < 1.0)) {
         anyhow::bail!("invalid `--tolerance` = {t}: every CG tolerance must be in (0, 1)");
     }
+    if let Some(r) = args.range.iter().find(|r| !(**r >= 0.0 && **r < SKIN)) {
+        anyhow::bail!("invalid `--range` = {r}: every drag reach must be in [0, skin = {SKIN})");
+    }
+    let ranges = if args.range.is_empty() {
+        vec![default_dpd().range]
+    } else {
+        args.range.clone()
+    };
     let tolerances = if args.tolerance.is_empty() {
         vec![default_dpd().tolerance]
     } else {
@@ -379,7 +404,7 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
     let steps = args.steps.min(20);
     if !args.json {
         println!(
-            "{:<6} {:>8} {:>7} {:<18} {:>9} {:>14} {:>10} {:>12} {:>10} {:>10} {:>10}",
+            "{:<6} {:>8} {:>7} {:<26} {:>9} {:>14} {:>10} {:>12} {:>10} {:>10} {:>10}",
             "drag",
             "N",
             "threads",
@@ -400,7 +425,10 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
             let mut rows = vec![solvent];
             for &zeta0 in &args.zeta0 {
                 for &tol in &tolerances {
-                    rows.push(drag_row(n, th, Some((zeta0, tol)), steps, Some(base))?);
+                    for &range in &ranges {
+                        let dpd = Some((zeta0, tol, range));
+                        rows.push(drag_row(n, th, dpd, steps, Some(base))?);
+                    }
                 }
             }
             for r in rows {
@@ -408,7 +436,7 @@ fn drag_table(args: &BenchArgs) -> Result<()> {
                     println!("{}", serde_json::to_string(&r)?);
                 } else {
                     println!(
-                        "{:<6} {:>8} {:>7} {:<18} {:>9} {:>14.3e} {:>9.1}x {:>12.1} {:>10} {:>10} {:>10.1}",
+                        "{:<6} {:>8} {:>7} {:<26} {:>9} {:>14.3e} {:>9.1}x {:>12.1} {:>10} {:>10} {:>10.1}",
                         r.protocol,
                         r.n,
                         r.threads,

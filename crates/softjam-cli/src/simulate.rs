@@ -72,6 +72,9 @@ pub struct Overrides {
     /// The DPD drag's background drag ζ₀ (`dpd.zeta0`).
     #[arg(long)]
     pub zeta0: Option<f64>,
+    /// The DPD drag's reach beyond contact (`dpd.range`, below the skin).
+    #[arg(long)]
+    pub dpd_range: Option<f64>,
     /// RKC tolerance on each step's local displacement error, in units of R_s.
     #[arg(long)]
     pub tol: Option<f64>,
@@ -127,6 +130,9 @@ impl Overrides {
         }
         if let Some(z) = self.zeta0 {
             c.dpd.zeta0 = z;
+        }
+        if let Some(r) = self.dpd_range {
+            c.dpd.range = r;
         }
         if let Some(t) = self.tol {
             c.rkc.tol = Some(t);

@@ -27,13 +27,13 @@ use softjam_core::{split_lengths, PeriodicBox, Vector, VerletList};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Weight {
-    /// w = 1 for r < D, 0 beyond: the drag acts between particles in contact, as in Durian's
-    /// bubble model of foams. The relative normal velocity of a pair is then F/(ζ w) ∝ the
-    /// overlap, so it vanishes continuously as a contact opens.
+    /// w = 1 for r < r_c, 0 beyond: with r_c = D the drag acts between particles in contact,
+    /// as in Durian's bubble model of foams. The relative normal velocity of a pair is then
+    /// F/(ζ w) ∝ the overlap, so it vanishes continuously as a contact opens.
     Contact,
-    /// w = (1 − r/D)² for r < D: Groot & Warren's form with the cut-off of the conservative
-    /// force. The normal velocity of a pair then grows like 1/overlap as a contact opens (the
-    /// force falls linearly, the drag quadratically), so it needs ζ₀ > 0 to stay finite.
+    /// w = (1 − r/r_c)² for r < r_c: Groot & Warren's form; with r_c = D, the cut-off of the
+    /// conservative force, the normal velocity of a pair grows like 1/overlap as a contact
+    /// opens (the force falls linearly, the drag quadratically), so it needs ζ₀ > 0.
     GrootWarren,
 }
 
@@ -43,6 +43,9 @@ pub struct Params {
     pub zeta: f64,
     pub zeta0: f64,
     pub weight: Weight,
+    /// The drag's cut-off beyond contact: pairs with r < r_c = D + range (D = R_i + R_j).
+    /// The neighbour list must hold every such pair ([`crate::System::set_drag`] sees to it).
+    pub range: f64,
     /// Stop when |F − A v| ≤ tolerance · |F|.
     pub tolerance: f64,
     pub max_iterations: u32,
@@ -241,8 +244,8 @@ impl<const D: usize> Solver<D> {
         self.generation = list.generation();
     }
 
-    /// Each row's pairs in contact at the current positions, with their g, and (ζ₀ > 0) the
-    /// inverse of each particle's diagonal block ζ₀ I + Σ_j g gᵀ.
+    /// Each row's pairs within the drag's cut-off at the current positions, with their g, and
+    /// (ζ₀ > 0) the inverse of each particle's diagonal block ζ₀ I + Σ_j g gᵀ.
     fn contact_rows(
         &mut self,
         params: &Params,
@@ -269,8 +272,13 @@ impl<const D: usize> Solver<D> {
             &mut self.inv_block,
             (0..chunks).map(|c| if blocks { edge(c + 1) - edge(c) } else { 0 }),
         );
-        let (other, zeta, zeta0, weight) =
-            (&self.row_other, params.zeta, params.zeta0, params.weight);
+        let (other, zeta, zeta0, weight, range) = (
+            &self.row_other,
+            params.zeta,
+            params.zeta0,
+            params.weight,
+            params.range,
+        );
         let pieces = self
             .contacts
             .par_chunks_mut(CHUNK)
@@ -290,14 +298,15 @@ impl<const D: usize> Solver<D> {
                         let j = j as usize;
                         let d = bx.delta(&pos[i], &pos[j]);
                         let r2: f64 = d.iter().map(|x| x * x).sum();
-                        let contact = radii[i] + radii[j];
-                        if !(r2 < contact * contact && r2 > 0.0) {
+                        // With range = 0 this is the contact distance itself, bit for bit.
+                        let cut = radii[i] + radii[j] + range;
+                        if !(r2 < cut * cut && r2 > 0.0) {
                             continue;
                         }
                         let w = match weight {
                             Weight::Contact => 1.0,
                             Weight::GrootWarren => {
-                                let s = 1.0 - r2.sqrt() / contact;
+                                let s = 1.0 - r2.sqrt() / cut;
                                 s * s
                             }
                         };

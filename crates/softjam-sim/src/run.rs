@@ -101,6 +101,13 @@ pub fn run<const D: usize>(
 ) -> Result<RunSummary, SimError> {
     let out = Outputs::new(plan, sys.len(), observers, start.step);
     sys.set_drag(plan.drag);
+    if start.step == 0 && plan.drag.is_some_and(|d| d.range > 0.0) {
+        // The drag's pairs beyond contact are in the list only while the particles have
+        // moved less than skin − range since its build (System::rebuild_if), which the moves
+        // before the run (an equilibration) need not have kept to. A resumed run restores the
+        // list of its checkpoint instead, as the uninterrupted run had it.
+        sys.rebuild()?;
+    }
     match plan.rkc {
         Some(k) => crate::rkc_run::run(plan, &k, sys, frames, out, stop, start),
         None => run_euler(plan, sys, frames, out, stop, start),

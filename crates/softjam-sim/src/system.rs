@@ -160,6 +160,8 @@ impl<const D: usize> System<D> {
     /// Switches the velocities to the DPD drag with these parameters (None: solvent drag).
     /// The next force evaluation solves for them, starting from what `forces` holds now (a
     /// checkpoint's velocities on resume, so a resumed run repeats the uninterrupted one).
+    /// With `range` > 0 (which must be below the skin) the list holds every pair within
+    /// D + range from its next build on; [`crate::run`] rebuilds at the start of a new run.
     pub fn set_drag(&mut self, params: Option<crate::dpd::Params>) {
         self.dpd = params.map(|params| {
             Box::new(Drag {
@@ -382,9 +384,12 @@ impl<const D: usize> System<D> {
     }
 
     /// Rebuilds when the displacements since the last build may have let a contact escape the
-    /// list ([`Moved::exceeds`]).
+    /// list ([`Moved::exceeds`]), or with a DPD drag that reaches `range` beyond contact, a pair
+    /// within that reach: a pair out of the list was at least D + skin apart at the build, so
+    /// it stays beyond D + range while the two largest displacements add up to skin − range.
     pub(crate) fn rebuild_if(&mut self, moved: Moved) -> Result<(), NeighbourError> {
-        if moved.exceeds(self.list.skin()) {
+        let reach = self.dpd.as_ref().map_or(0.0, |d| d.params.range);
+        if moved.exceeds(self.list.skin() - reach) {
             self.rebuild()?;
         }
         Ok(())

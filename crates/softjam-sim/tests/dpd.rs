@@ -14,6 +14,7 @@ fn params(zeta0: f64) -> Params {
         zeta: 1.0,
         zeta0,
         weight: Weight::Contact,
+        range: 0.0,
         tolerance: 1e-12,
         max_iterations: 10_000,
     }
@@ -158,12 +159,26 @@ fn the_drag_conserves_momentum_and_leaves_no_mean_velocity() {
 }
 
 /// CG against Gaussian elimination on the dense 2N × 2N matrix, assembled here from every
-/// pair of particles (not from the neighbour list the solver uses).
+/// pair of particles (not from the neighbour list the solver uses), for the drag between
+/// contacts and for one reaching 0.2 beyond them (which pairs out of contact must join).
 #[test]
 fn conjugate_gradients_agree_with_a_dense_solve() {
+    for range in [0.0, 0.2] {
+        dense_check(range);
+    }
+}
+
+fn dense_check(range: f64) {
     let sys = packing(48, 0.9, 7);
     let zeta0 = 0.1;
-    let (v, _) = solve(&sys, &params(zeta0));
+    let (v, _) = solve(
+        &sys,
+        &Params {
+            range,
+            ..params(zeta0)
+        },
+    );
+    let mut beyond = 0;
     let (x, radii, bx) = (sys.positions(), sys.radii(), sys.box_());
     let n = sys.len();
     let m = 2 * n;
@@ -178,9 +193,10 @@ fn conjugate_gradients_agree_with_a_dense_solve() {
             let d = bx.delta(&x[i], &x[j]);
             let r2 = d[0] * d[0] + d[1] * d[1];
             let contact = radii[i] + radii[j];
-            if r2 >= contact * contact {
+            if r2 >= (contact + range) * (contact + range) {
                 continue;
             }
+            beyond += usize::from(r2 >= contact * contact);
             for p in 0..2 {
                 for q in 0..2 {
                     let b = d[p] * d[q] / r2;
@@ -190,6 +206,11 @@ fn conjugate_gradients_agree_with_a_dense_solve() {
             }
         }
     }
+    assert_eq!(
+        beyond > 0,
+        range > 0.0,
+        "{beyond} pairs out of contact in reach"
+    );
     let f = sys.true_forces();
     let mut rhs: Vec<f64> = f.iter().flat_map(|y| [y[0], y[1]]).collect();
     // Gaussian elimination with partial pivoting.
@@ -369,6 +390,9 @@ fn dpd_options_outside_their_range_are_named() {
     bad(&|c| c.dpd.zeta = 0.0, "dpd.zeta");
     bad(&|c| c.dpd.zeta0 = -1.0, "dpd.zeta0");
     bad(&|c| c.dpd.tolerance = 0.0, "dpd.tolerance");
+    bad(&|c| c.dpd.range = -0.1, "dpd.range");
+    // The list keeps the pairs within R_i + R_j + range only for range below the skin.
+    bad(&|c| c.dpd.range = c.skin, "dpd.range");
     bad(&|c| c.dpd.weight = Weight::GrootWarren, "dpd.zeta0");
     bad(
         &|c| {
@@ -405,6 +429,12 @@ fn the_drag_keys_are_written_only_when_they_are_not_the_default() {
         ..RunConfig::default()
     };
     c.dpd.zeta0 = 0.25;
+    let text = c.to_toml().expect("toml");
+    // Runs from before `range` existed keep their text, so their keys.
+    assert!(!text.contains("range"), "{text}");
+    let back = RunConfig::from_toml(&text).expect("parses");
+    assert_eq!(back, c);
+    c.dpd.range = 0.2;
     let back = RunConfig::from_toml(&c.to_toml().expect("toml")).expect("parses");
     assert_eq!(back, c);
 }
@@ -539,4 +569,53 @@ fn a_stabilized_dpd_step_reports_its_solves_and_stops_on_one_that_fails() {
     let (r, _) = go(2);
     let e = r.expect_err("two CG iterations cannot reach 1e-6");
     assert!(e.to_string().contains("did not converge"), "{e}");
+}
+
+/// With `range` > 0 the drag reaches pairs out of contact, which the neighbour list holds only
+/// because it is rebuilt once the particles have moved skin − range: every pair within
+/// R_i + R_j + range (found here by brute force) is in the list at every step of a DPD run.
+#[test]
+fn the_list_holds_every_pair_within_the_drags_reach() {
+    let range = 0.25;
+    let mut sys = packing(256, 0.9, 4);
+    sys.set_drag(Some(Params {
+        range,
+        tolerance: 1e-8,
+        ..params(0.1)
+    }));
+    sys.rebuild().expect("rebuild");
+    let builds = sys.rebuilds();
+    let mut out_of_contact = 0;
+    for step in 0..400 {
+        sys.forces_and_advance(0.05).expect("step");
+        let listed: std::collections::HashSet<(u32, u32)> = sys
+            .list()
+            .pair_firsts()
+            .iter()
+            .zip(sys.list().pair_seconds())
+            .map(|(&a, &b)| (a.min(b), a.max(b)))
+            .collect();
+        let (x, radii, bx) = (sys.positions(), sys.radii(), sys.box_());
+        for i in 0..x.len() {
+            for j in 0..i {
+                let d = bx.delta(&x[i], &x[j]);
+                let r = (d[0] * d[0] + d[1] * d[1]).sqrt();
+                let contact = radii[i] + radii[j];
+                if r < contact + range {
+                    assert!(
+                        listed.contains(&(j as u32, i as u32)),
+                        "step {step}: pair ({j}, {i}) at r − D = {} is not in the list",
+                        r - contact
+                    );
+                    out_of_contact += usize::from(r >= contact);
+                }
+            }
+        }
+    }
+    assert!(out_of_contact > 0, "no pair in reach was out of contact");
+    assert!(
+        sys.rebuilds() > builds + 2,
+        "the list was rebuilt {} times",
+        sys.rebuilds() - builds
+    );
 }

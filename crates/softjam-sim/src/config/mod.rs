@@ -30,6 +30,10 @@ pub enum ConfigError {
     Unwritable(String),
 }
 
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
 fn invalid(
     field: &'static str,
     value: impl std::fmt::Display,
@@ -179,8 +183,16 @@ pub struct DpdConfig {
     /// breaks the invariance by that amount and makes the system definite, so the solver can
     /// start from the last velocities and use a block preconditioner.
     pub zeta0: f64,
-    /// `contact` (default, w = 1 in contact) or `groot-warren` (w = (1 − r/D)², needs ζ₀ > 0).
+    /// `contact` (default, w = 1 within the cut-off) or `groot-warren` (w = (1 − r/r_c)²,
+    /// needs ζ₀ > 0).
     pub weight: crate::dpd::Weight,
+    /// The cut-off beyond contact, r_c = R_i + R_j + range (default 0: the drag acts between
+    /// particles in contact, as the conservative force does). Must be below `skin`. With
+    /// range > 0 the pairs just out of contact damp the near-floppy motions of the contact
+    /// network, which at ζ₀ = 0 otherwise carry huge velocities and stall CG. Left out of
+    /// the written TOML when 0, so the run keys of runs from before the option are kept.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub range: f64,
     /// Relative residual |F − A v| / |F| at which CG stops.
     pub tolerance: f64,
     pub max_iterations: u32,
@@ -192,6 +204,7 @@ impl Default for DpdConfig {
             zeta: 1.0,
             zeta0: 0.0,
             weight: crate::dpd::Weight::Contact,
+            range: 0.0,
             tolerance: 1e-6,
             max_iterations: 10_000,
         }

@@ -28,6 +28,13 @@ impl RunConfig {
                 "weight = \"groot-warren\" needs zeta0 > 0: its drag vanishes faster than the force as a contact opens, so without a background drag the velocity diverges",
             ));
         }
+        if !(d.range >= 0.0 && d.range < self.skin) {
+            return Err(invalid(
+                "dpd.range",
+                d.range,
+                format!("must be in [0, skin = {}): the neighbour list holds the pairs within R_i + R_j + range only while particles move less than skin − range between builds", self.skin),
+            ));
+        }
         if !(d.tolerance > 0.0 && d.tolerance < 1.0) {
             return Err(invalid("dpd.tolerance", d.tolerance, "must be in (0, 1)"));
         }
@@ -52,6 +59,7 @@ impl RunConfig {
             zeta: d.zeta,
             zeta0: d.zeta0,
             weight: d.weight,
+            range: d.range,
             tolerance: d.tolerance,
             max_iterations: d.max_iterations,
         }))
