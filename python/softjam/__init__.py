@@ -77,7 +77,9 @@ class Recording:
         return self._radii
 
     def diagnostics(self) -> pl.DataFrame:
-        """Per-step diagnostics (t, step, V, v_rms, v_max, dV/dt, dt, …) as a DataFrame."""
+        """Per-step diagnostics as a DataFrame: step, t, dt, energy, v_rms, v_max, dv_dt, z,
+        rebuilds; stages, rejected, error, rho (the stabilized integrator; NaN for Euler); power,
+        cg_iterations, cg_residual (the DPD drag; NaN and 0 for the solvent drag)."""
         return pl.DataFrame(self._inner._diagnostics())
 
     def tracers(self) -> pl.DataFrame:

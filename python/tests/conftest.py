@@ -18,10 +18,10 @@ def tool(name: str) -> str:
     return str(p)
 
 
-def simulate(d: Path, name: str, extra: str = "", dim: int = 2) -> Path:
+def simulate(d: Path, name: str, extra: str = "", dim: int = 2, top: str = "") -> Path:
     cfg = d / f"{name}.toml"
     cfg.write_text(
-        f"version = 1\ndim = {dim}\nn = {2048 if dim == 2 else 1000}\nt_end = 100.0\n"
+        f"version = 1\ndim = {dim}\nn = {2048 if dim == 2 else 1000}\nt_end = 100.0\n{top}"
         "[frames]\nper_decade = 3\n"
         "[record.tracers]\ncount = 10\nevery = 4\nwindows = [[20.0, 30.0]]\n" + extra
     )
@@ -48,6 +48,14 @@ def rec2(work) -> Path:
 def rec32(work) -> Path:
     """Velocities stored as f32 (the Python side widens them to float64)."""
     return simulate(work, "d2f32", extra='[record]\nvelocities = "f32"\n')
+
+
+@pytest.fixture(scope="session")
+def recdpd(work) -> Path:
+    """The stabilized integrator with the DPD drag: every optional diagnostics column set."""
+    return simulate(
+        work, "d2dpd", top='drag = "dpd"\nintegrator = "rkc"\n', extra="[dpd]\nzeta0 = 0.1\n"
+    )
 
 
 @pytest.fixture(scope="session")

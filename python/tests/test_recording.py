@@ -27,7 +27,7 @@ def independent(path):
     return out
 
 
-@pytest.mark.parametrize("which", ["rec2", "rec3", "rec32"])
+@pytest.mark.parametrize("which", ["rec2", "rec3", "rec32", "recdpd"])
 def test_every_topic_matches_the_generic_reader(which, request):
     path = request.getfixturevalue(which)
     ref = independent(path)
@@ -43,9 +43,17 @@ def test_every_topic_matches_the_generic_reader(which, request):
     diag = rec.diagnostics()
     assert diag.height == len(ref["/diagnostics"])
     np.testing.assert_array_equal(diag["t"].to_numpy(), [m.t for m in ref["/diagnostics"]])
-    np.testing.assert_array_equal(
-        diag["v_rms"].to_numpy(), [m.v_rms for m in ref["/diagnostics"]]
-    )
+    for name in ["v_rms", "dt", "energy", "v_max", "dv_dt", "z", "rebuilds", "stages", "rejected"]:
+        np.testing.assert_array_equal(
+            diag[name].to_numpy(), [getattr(m, name) for m in ref["/diagnostics"]], err_msg=name
+        )
+    # The optional fields (stabilized integrator, DPD drag): NaN, or 0 iterations, where absent.
+    for name, absent in [("error", np.nan), ("rho", np.nan), ("power", np.nan),
+                         ("cg_iterations", 0), ("cg_residual", np.nan)]:
+        want = [getattr(m, name) if m.HasField(name) else absent for m in ref["/diagnostics"]]
+        np.testing.assert_array_equal(diag[name].to_numpy(), want, err_msg=name)
+    if which == "recdpd":
+        assert diag["cg_iterations"].max() > 0 and diag["rho"].is_not_nan().any()
     # Frames: times, then every array of every frame, bit for bit.
     d = h.dim
     assert rec.times == [m.t for m in ref["/frames"]]

@@ -256,6 +256,18 @@ fn diagnostics_as_a_polars_frame() {
         .get(4)
         .expect("row");
     assert_eq!(e, diag(4).energy);
+    // Every field of a row is a column, the DPD solver's among them.
+    let its = df
+        .column("cg_iterations")
+        .expect("cg_iterations")
+        .u32()
+        .expect("u32")
+        .get(4)
+        .expect("row");
+    assert_eq!(its, diag(4).cg_iterations);
+    for name in ["stages", "rejected", "error", "rho", "power", "cg_residual"] {
+        assert!(df.column(name).is_ok(), "no column {name}");
+    }
 }
 
 #[test]

@@ -459,6 +459,24 @@ impl Replay {
                 "rebuilds".into(),
                 rows.iter().map(|d| d.rebuilds).collect::<Vec<u64>>(),
             ),
+            // The stabilized integrator's and the DPD drag's columns (NaN or 0 where a run
+            // has no such thing), so that a recording read here has every column of its rows.
+            Column::new(
+                "stages".into(),
+                rows.iter().map(|d| d.stages).collect::<Vec<u32>>(),
+            ),
+            Column::new(
+                "rejected".into(),
+                rows.iter().map(|d| d.rejected).collect::<Vec<u64>>(),
+            ),
+            f("error", |d| d.error),
+            f("rho", |d| d.rho),
+            f("power", |d| d.power),
+            Column::new(
+                "cg_iterations".into(),
+                rows.iter().map(|d| d.cg_iterations).collect::<Vec<u32>>(),
+            ),
+            f("cg_residual", |d| d.cg_residual),
         ];
         let df = DataFrame::new(rows.len(), cols).map_err(|e| ReplayError::Decode {
             path: self.path.display().to_string(),
