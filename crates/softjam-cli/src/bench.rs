@@ -312,18 +312,14 @@ fn drag_row(
         for _ in 0..(10.0 / DT) as usize {
             sys.forces_and_advance(DT)?;
         }
-        sys.set_drag(
+        sys.start_drag(
             dpd.map(|(zeta0, tolerance, range)| softjam_sim::dpd::Params {
                 zeta0,
                 tolerance,
                 range,
                 ..default_dpd()
             }),
-        );
-        if dpd.is_some_and(|(_, _, range)| range > 0.0) {
-            // The list then holds every pair within the drag's reach, as at a run's start.
-            sys.rebuild()?;
-        }
+        )?;
         // One step first, so that the timed ones start warm (the solver's rows are built).
         sys.forces_and_advance(DT)?;
         let (mut iterations, mut converged, mut start) = (0u64, 0usize, 0.0);

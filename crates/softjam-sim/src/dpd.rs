@@ -77,20 +77,12 @@ impl Solve {
     /// Two solves as one: iterations added, the larger residual (final and start), both
     /// converged.
     pub fn and(self, other: Solve) -> Solve {
+        // The larger, and NaN once either is NaN.
+        let larger = |a: f64, b: f64| if b > a || b.is_nan() { b } else { a };
         Solve {
             iterations: self.iterations.saturating_add(other.iterations),
-            residual: if other.residual > self.residual || other.residual.is_nan() {
-                other.residual
-            } else {
-                self.residual
-            },
-            start_residual: if other.start_residual > self.start_residual
-                || other.start_residual.is_nan()
-            {
-                other.start_residual
-            } else {
-                self.start_residual
-            },
+            residual: larger(self.residual, other.residual),
+            start_residual: larger(self.start_residual, other.start_residual),
             converged: self.converged && other.converged,
         }
     }

@@ -100,13 +100,10 @@ pub fn run<const D: usize>(
     start: Start,
 ) -> Result<RunSummary, SimError> {
     let out = Outputs::new(plan, sys.len(), observers, start.step);
-    sys.set_drag(plan.drag);
-    if start.step == 0 && plan.drag.is_some_and(|d| d.range > 0.0) {
-        // The drag's pairs beyond contact are in the list only while the particles have
-        // moved less than skin − range since its build (System::rebuild_if), which the moves
-        // before the run (an equilibration) need not have kept to. A resumed run restores the
-        // list of its checkpoint instead, as the uninterrupted run had it.
-        sys.rebuild()?;
+    if start.step == 0 {
+        sys.start_drag(plan.drag)?;
+    } else {
+        sys.set_drag(plan.drag);
     }
     match plan.rkc {
         Some(k) => crate::rkc_run::run(plan, &k, sys, frames, out, stop, start),

@@ -161,7 +161,7 @@ impl<const D: usize> System<D> {
     /// The next force evaluation solves for them, starting from what `forces` holds now (a
     /// checkpoint's velocities on resume, so a resumed run repeats the uninterrupted one).
     /// With `range` > 0 (which must be below the skin) the list holds every pair within
-    /// D + range from its next build on; [`crate::run`] rebuilds at the start of a new run.
+    /// D + range from its next build on; [`Self::start_drag`] rebuilds it at once.
     pub fn set_drag(&mut self, params: Option<crate::dpd::Params>) {
         self.dpd = params.map(|params| {
             Box::new(Drag {
@@ -175,6 +175,18 @@ impl<const D: usize> System<D> {
                 cold: false,
             })
         });
+    }
+
+    /// [`Self::set_drag`] for a run that starts here rather than resumes: with `range` > 0 the
+    /// list is rebuilt, since the moves before (an equilibration) were held to the skin only,
+    /// not to skin − range ([`Self::rebuild_if`]). A resumed run calls `set_drag` and keeps
+    /// its checkpoint's list, as the uninterrupted run had it.
+    pub fn start_drag(&mut self, params: Option<crate::dpd::Params>) -> Result<(), NeighbourError> {
+        self.set_drag(params);
+        if params.is_some_and(|p| p.range > 0.0) {
+            self.rebuild()?;
+        }
+        Ok(())
     }
 
     /// The last drag solve and Σ_i F_i·v_i, when the run uses the DPD drag.

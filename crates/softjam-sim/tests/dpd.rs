@@ -295,10 +295,19 @@ fn dpd_run_with(
     t_end: f64,
     integrator: softjam_sim::IntegratorKind,
 ) -> Keep {
-    let plan = dpd_config(zeta0, n, t_end, integrator)
-        .validate()
-        .expect("valid config");
     let frames = Schedule::new(vec![t_end / 10.0, t_end / 2.0, t_end]);
+    let (r, keep) = run_on(threads, dpd_config(zeta0, n, t_end, integrator), &frames);
+    r.expect("run");
+    keep
+}
+
+/// The run of `c` from its initial configuration on `threads` threads, and what it recorded.
+fn run_on(
+    threads: usize,
+    c: RunConfig,
+    frames: &Schedule,
+) -> (Result<softjam_sim::RunSummary, softjam_sim::SimError>, Keep) {
+    let plan = c.validate().expect("valid config");
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -307,16 +316,15 @@ fn dpd_run_with(
             let conf = configuration::<2>(&plan).expect("configuration");
             let mut sys = initial_system(&plan, &conf).expect("system");
             let mut keep = Keep::default();
-            run(
+            let r = run(
                 &plan,
                 &mut sys,
-                &frames,
+                frames,
                 &mut [&mut keep],
                 &AtomicBool::new(false),
                 Default::default(),
-            )
-            .expect("run");
-            keep
+            );
+            (r, keep)
         })
 }
 
@@ -527,19 +535,7 @@ fn a_stabilized_dpd_step_reports_its_solves_and_stops_on_one_that_fails() {
     let go = |max_iterations: u32| {
         let mut c = dpd_config(0.05, 1024, 20.0, softjam_sim::IntegratorKind::Rkc);
         c.dpd.max_iterations = max_iterations;
-        let plan = c.validate().expect("valid config");
-        let conf = configuration::<2>(&plan).expect("configuration");
-        let mut sys = initial_system(&plan, &conf).expect("system");
-        let mut keep = Keep::default();
-        let r = run(
-            &plan,
-            &mut sys,
-            &Schedule::new(vec![20.0]),
-            &mut [&mut keep],
-            &AtomicBool::new(false),
-            Default::default(),
-        );
-        (r, keep)
+        run_on(2, c, &Schedule::new(vec![20.0]))
     };
     let (r, keep) = go(10_000);
     r.expect("run");
@@ -578,12 +574,12 @@ fn a_stabilized_dpd_step_reports_its_solves_and_stops_on_one_that_fails() {
 fn the_list_holds_every_pair_within_the_drags_reach() {
     let range = 0.25;
     let mut sys = packing(256, 0.9, 4);
-    sys.set_drag(Some(Params {
+    sys.start_drag(Some(Params {
         range,
         tolerance: 1e-8,
         ..params(0.1)
-    }));
-    sys.rebuild().expect("rebuild");
+    }))
+    .expect("rebuild");
     let builds = sys.rebuilds();
     let mut out_of_contact = 0;
     for step in 0..400 {

@@ -443,11 +443,14 @@ impl Replay {
         let f = |name: &str, g: fn(&Diagnostics) -> f64| {
             Column::new(name.into(), rows.iter().map(g).collect::<Vec<f64>>())
         };
+        let u = |name: &str, g: fn(&Diagnostics) -> u64| {
+            Column::new(name.into(), rows.iter().map(g).collect::<Vec<u64>>())
+        };
+        let u32s = |name: &str, g: fn(&Diagnostics) -> u32| {
+            Column::new(name.into(), rows.iter().map(g).collect::<Vec<u32>>())
+        };
         let cols = vec![
-            Column::new(
-                "step".into(),
-                rows.iter().map(|d| d.step).collect::<Vec<u64>>(),
-            ),
+            u("step", |d| d.step),
             f("t", |d| d.t),
             f("dt", |d| d.dt),
             f("energy", |d| d.energy),
@@ -455,27 +458,15 @@ impl Replay {
             f("v_max", |d| d.v_max),
             f("dv_dt", |d| d.dv_dt),
             f("z", |d| d.z),
-            Column::new(
-                "rebuilds".into(),
-                rows.iter().map(|d| d.rebuilds).collect::<Vec<u64>>(),
-            ),
+            u("rebuilds", |d| d.rebuilds),
             // The stabilized integrator's and the DPD drag's columns (NaN or 0 where a run
             // has no such thing), so that a recording read here has every column of its rows.
-            Column::new(
-                "stages".into(),
-                rows.iter().map(|d| d.stages).collect::<Vec<u32>>(),
-            ),
-            Column::new(
-                "rejected".into(),
-                rows.iter().map(|d| d.rejected).collect::<Vec<u64>>(),
-            ),
+            u32s("stages", |d| d.stages),
+            u("rejected", |d| d.rejected),
             f("error", |d| d.error),
             f("rho", |d| d.rho),
             f("power", |d| d.power),
-            Column::new(
-                "cg_iterations".into(),
-                rows.iter().map(|d| d.cg_iterations).collect::<Vec<u32>>(),
-            ),
+            u32s("cg_iterations", |d| d.cg_iterations),
             f("cg_residual", |d| d.cg_residual),
         ];
         let df = DataFrame::new(rows.len(), cols).map_err(|e| ReplayError::Decode {
