@@ -505,3 +505,38 @@ fn contact_stiffness_times_vector_2d() {
 fn contact_stiffness_times_vector_3d() {
     contact_stiffness_times_vector::<3>(1500, 0.7);
 }
+
+/// The Euler move keeps the unwrapped trajectory: after steps that stay inside, cross a face
+/// either way, or jump several box sides, the wrapped position is in [0, L) and position plus
+/// images times L is the start plus the steps; the displacement it returns is the squared
+/// minimum-image distance from the build position.
+#[test]
+fn euler_move_wraps_counts_crossings_and_measures_from_the_build() {
+    use softjam_core::fields::euler_move;
+    let bx = PeriodicBox::<3>::new(5.0);
+    let start = [4.9, 0.05, 2.5];
+    let (mut x, mut im, mut unwrapped) = (start, [0i32; 3], start);
+    let steps = [
+        [0.05, 0.01, 0.0],
+        [0.3, -0.1, 0.2],
+        [-0.6, 0.2, -0.1],
+        [11.0, -7.3, 0.4],
+        [-1e-17, 0.0, -0.3],
+        [0.0, 0.0, 0.0],
+    ];
+    for step in steps {
+        let d2 = euler_move(&bx, &mut x, &mut im, &step, &start);
+        let back = bx.unwrap(&x, &im);
+        for a in 0..3 {
+            unwrapped[a] += step[a];
+            assert!((0.0..5.0).contains(&x[a]), "{x:?}");
+            assert!(
+                (back[a] - unwrapped[a]).abs() < 1e-12,
+                "{back:?} vs {unwrapped:?}"
+            );
+        }
+        let d = bx.delta(&x, &start);
+        assert_eq!(d2, d[0] * d[0] + d[1] * d[1] + d[2] * d[2]);
+    }
+    assert_eq!(im, [3, -2, 0]);
+}

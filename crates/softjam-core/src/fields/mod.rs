@@ -308,6 +308,21 @@ fn take_force<const D: usize>(a: &[AtomicU64; D], o: &mut Vector<D>) -> f64 {
     d2
 }
 
+/// One particle's summed force out of its accumulator, leaving the accumulator zero, with
+/// |new − old|² against `old`.
+#[inline(always)]
+fn take_new_force<const D: usize>(a: &[AtomicU64; D], old: &Vector<D>) -> (Vector<D>, f64) {
+    let mut f = [0.0; D];
+    let mut d2 = 0.0;
+    for c in 0..D {
+        f[c] = f64::from_bits(a[c].load(Relaxed));
+        a[c].store(0, Relaxed);
+        let d = f[c] - old[c];
+        d2 += d * d;
+    }
+    (f, d2)
+}
+
 /// What [`force_pass_and_move`] needs to move the particles.
 pub struct Move<'a, const D: usize> {
     pub dt: f64,
@@ -361,17 +376,27 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
         let (mut change2, mut f2sum, mut f2max) = (0.0f64, 0.0f64, 0.0f64);
         let mut m = Moved::default();
         let at = c * CHUNK;
-        let acc = &acc[at..at + out.len()];
-        let (old, xb) = (&old[at..at + out.len()], &xb[at..at + out.len()]);
-        for k in 0..out.len() {
-            let o = &mut out[k];
-            change2 = crate::max(change2, take_force(&acc[k], o));
-            let step: Vector<D> = std::array::from_fn(|c| dt * o[c]);
-            let f2 = crate::dot(o, o);
+        let len = out.len();
+        let rows = (out.iter_mut().zip(xs.iter_mut()).zip(ims.iter_mut())).zip(
+            acc[at..at + len]
+                .iter()
+                .zip(&old[at..at + len])
+                .zip(&xb[at..at + len]),
+        );
+        for (((o, x), im), ((a, x0), b)) in rows {
+            // The force in registers: read back from `out`, the 8-byte stores just made would
+            // be loaded as one 16-byte vector, which the CPU cannot forward from its store
+            // buffer (perf: 38 % of the sweep stalled on that load at d = 3).
+            let (f, d2) = take_new_force(a, o);
+            *o = f;
+            change2 = crate::max(change2, d2);
+            let step: Vector<D> = std::array::from_fn(|c| dt * f[c]);
+            let f2 = crate::dot(&f, &f);
             f2sum += f2;
             f2max = crate::max(f2max, f2);
-            xs[k] = old[k];
-            m.push(euler_move(bx, &mut xs[k], &mut ims[k], &step, &xb[k]));
+            let (y, d2) = euler_step(bx, x0, im, &step, b);
+            *x = y;
+            m.push(d2);
         }
         let _ = particle_sums[c].set((f2sum, f2max, change2, m));
     };
@@ -436,23 +461,58 @@ pub fn euler_move<const D: usize>(
     step: &Vector<D>,
     x_build: &Vector<D>,
 ) -> f64 {
-    for a in 0..D {
-        let (y, w) = bx.wrap1(x[a] + step[a]);
-        x[a] = y;
-        im[a] += w;
+    let (y, d2) = euler_step(bx, x, im, step, x_build);
+    *x = y;
+    d2
+}
+
+/// [`euler_move`] from `from` to the returned position, for a sweep that writes the moved
+/// positions to another buffer.
+#[inline(always)]
+pub fn euler_step<const D: usize>(
+    bx: &PeriodicBox<D>,
+    from: &Vector<D>,
+    im: &mut [i32; D],
+    step: &Vector<D>,
+    x_build: &Vector<D>,
+) -> (Vector<D>, f64) {
+    let mut y: Vector<D> = std::array::from_fn(|a| from[a] + step[a]);
+    // A step rarely crosses a face: the wrap (and the image counts, not even read otherwise)
+    // out of line, so the common path keeps its values in registers.
+    let l = bx.side();
+    if y.iter().fold(false, |out, &v| out | !(v >= 0.0 && v < l)) {
+        wrap_crossed(bx, &mut y, im);
     }
     // The plain difference is the minimum image unless the particle crossed a face since the
     // build (then some component, so the whole, exceeds L/2): the image only for those few.
     let mut d2 = 0.0;
     for a in 0..D {
-        let d = x[a] - x_build[a];
+        let d = y[a] - x_build[a];
         d2 += d * d;
     }
     if d2 > bx.half_side() * bx.half_side() {
-        let d = bx.delta(x, x_build);
-        d2 = crate::dot(&d, &d);
+        d2 = image_distance2(bx, &y, x_build);
     }
-    d2
+    (y, d2)
+}
+
+/// Wraps every component into the box ([`PeriodicBox::wrap1`]: one already inside is left
+/// as it is), the crossings added to `im`.
+#[cold]
+#[inline(never)]
+fn wrap_crossed<const D: usize>(bx: &PeriodicBox<D>, y: &mut Vector<D>, im: &mut [i32; D]) {
+    for a in 0..D {
+        let (v, w) = bx.wrap1(y[a]);
+        y[a] = v;
+        im[a] += w;
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn image_distance2<const D: usize>(bx: &PeriodicBox<D>, x: &Vector<D>, x_build: &Vector<D>) -> f64 {
+    let d = bx.delta(x, x_build);
+    crate::dot(&d, &d)
 }
 
 /// (Σ |F_i|², max |F_i|²) of a chunk, in order.
