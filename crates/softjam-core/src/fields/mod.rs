@@ -394,9 +394,7 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
             let f2 = crate::dot(&f, &f);
             f2sum += f2;
             f2max = crate::max(f2max, f2);
-            let (y, d2) = euler_step(bx, x0, im, &step, b);
-            *x = y;
-            m.push(d2);
+            m.push(euler_step(bx, x0, x, im, &step, b));
         }
         let _ = particle_sums[c].set((f2sum, f2max, change2, m));
     };
@@ -461,51 +459,71 @@ pub fn euler_move<const D: usize>(
     step: &Vector<D>,
     x_build: &Vector<D>,
 ) -> f64 {
-    let (y, d2) = euler_step(bx, x, im, step, x_build);
-    *x = y;
-    d2
+    let from = *x;
+    euler_step(bx, &from, x, im, step, x_build)
 }
 
-/// [`euler_move`] from `from` to the returned position, for a sweep that writes the moved
-/// positions to another buffer.
+/// [`euler_move`] from `from` into `to`, for a sweep that writes the moved positions to
+/// another buffer.
 #[inline(always)]
 pub fn euler_step<const D: usize>(
     bx: &PeriodicBox<D>,
     from: &Vector<D>,
+    to: &mut Vector<D>,
     im: &mut [i32; D],
     step: &Vector<D>,
     x_build: &Vector<D>,
-) -> (Vector<D>, f64) {
-    let mut y: Vector<D> = std::array::from_fn(|a| from[a] + step[a]);
+) -> f64 {
     // A step rarely crosses a face: the wrap (and the image counts, not even read otherwise)
-    // out of line, so the common path keeps its values in registers.
+    // out of line, working on what was written to `to`, so that the common path keeps the new
+    // position in registers. (When it went to the wrap as an array, it lived on the stack,
+    // written in 8-byte pieces and read back as a 16-byte vector, which the store buffer
+    // cannot forward: half of the d = 3 sweep's samples.)
     let l = bx.side();
-    if y.iter().fold(false, |out, &v| out | !(v >= 0.0 && v < l)) {
-        wrap_crossed(bx, &mut y, im);
-    }
+    let mut outside = false;
     // The plain difference is the minimum image unless the particle crossed a face since the
     // build (then some component, so the whole, exceeds L/2): the image only for those few.
     let mut d2 = 0.0;
     for a in 0..D {
-        let d = y[a] - x_build[a];
+        let y = from[a] + step[a];
+        to[a] = y;
+        outside |= !(y >= 0.0 && y < l);
+        let d = y - x_build[a];
+        d2 += d * d;
+    }
+    if outside {
+        return crossed(bx, to, im, x_build);
+    }
+    if d2 > bx.half_side() * bx.half_side() {
+        d2 = image_distance2(bx, to, x_build);
+    }
+    d2
+}
+
+/// The rest of [`euler_step`] for an x ← x + step outside the box: every component wrapped
+/// ([`PeriodicBox::wrap1`] leaves one inside as it is), the crossings added to `im`.
+#[cold]
+#[inline(never)]
+fn crossed<const D: usize>(
+    bx: &PeriodicBox<D>,
+    x: &mut Vector<D>,
+    im: &mut [i32; D],
+    x_build: &Vector<D>,
+) -> f64 {
+    for a in 0..D {
+        let (v, w) = bx.wrap1(x[a]);
+        x[a] = v;
+        im[a] += w;
+    }
+    let mut d2 = 0.0;
+    for a in 0..D {
+        let d = x[a] - x_build[a];
         d2 += d * d;
     }
     if d2 > bx.half_side() * bx.half_side() {
-        d2 = image_distance2(bx, &y, x_build);
+        d2 = image_distance2(bx, x, x_build);
     }
-    (y, d2)
-}
-
-/// Wraps every component into the box ([`PeriodicBox::wrap1`]: one already inside is left
-/// as it is), the crossings added to `im`.
-#[cold]
-#[inline(never)]
-fn wrap_crossed<const D: usize>(bx: &PeriodicBox<D>, y: &mut Vector<D>, im: &mut [i32; D]) {
-    for a in 0..D {
-        let (v, w) = bx.wrap1(y[a]);
-        y[a] = v;
-        im[a] += w;
-    }
+    d2
 }
 
 #[cold]
