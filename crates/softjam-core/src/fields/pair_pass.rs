@@ -236,11 +236,14 @@ impl<const D: usize> Vectors<'_, D> {
 }
 
 /// Per block of pairs, which components of its pair vectors may need the minimum image
-/// until the list's next build. Component a of pair (i, j) does not when at the build both
-/// particles sat at least two skins inside the box in a and |x_i,a − x_j,a| < L/2 − 4·skin:
-/// until the next build each moves less than a skin ([`Moved`]), so neither wraps in a and the
-/// plain difference stays under L/2, where the minimum image is the identity. In cell order
-/// most blocks are away from the faces of the box, where only the x rows end.
+/// until the list's next build. Component a of a pair does not when at the build both
+/// particles sat at least m = cutoff + 2·skin inside the box in a, and cutoff + 4·skin < L/2:
+/// their minimum-image distance was under the cutoff, and through the faces it would have been
+/// at least 2m, so it was the plain difference; until the next build each moves less than a
+/// skin ([`Moved`]), so neither wraps in a and the plain difference stays under L/2, where the
+/// minimum image is the identity (twice the skin in both margins leaves room for rounding).
+/// A flag per particle and component, so a pair costs two byte loads. In cell order most
+/// blocks are away from the faces of the box, where only the x rows end.
 pub(super) fn image_masks<const D: usize>(
     list: &VerletList<D>,
     bx: &PeriodicBox<D>,
@@ -255,16 +258,25 @@ pub(super) fn image_masks<const D: usize>(
         scratch.image_at.push(at);
     }
     crate::fill_exact(&mut scratch.image, at as usize, ALL);
-    if scratch.full_image {
+    let (skin, l) = (list.skin(), bx.side());
+    let margin = list.cutoff() + 2.0 * skin;
+    if scratch.full_image || list.cutoff() + 4.0 * skin >= 0.5 * l {
         scratch.image.fill(ALL);
         return;
     }
-    let xb = list.build_positions();
-    // A particle moves less than a skin between builds ([`Moved`]); twice that leaves room
-    // for rounding.
-    let margin = 2.0 * list.skin();
-    let (l, reach) = (bx.side(), 0.5 * bx.side() - 2.0 * margin);
-    let inside = |x: f64| x >= margin && x < l - margin;
+    // Bit a set: the particle sat at least `margin` inside the box in component a.
+    let deep: Vec<u8> = list
+        .build_positions()
+        .par_iter()
+        .map(|x| {
+            let mut bits = 0u8;
+            for (a, &v) in x.iter().enumerate() {
+                bits |= u8::from(v >= margin && v < l - margin) << a;
+            }
+            bits
+        })
+        .collect();
+    let every = ((1u16 << D) - 1) as u8;
     let image_at = &scratch.image_at;
     let pieces = crate::split_lengths(
         &mut scratch.image,
@@ -273,14 +285,11 @@ pub(super) fn image_masks<const D: usize>(
     let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
     pieces.into_par_iter().enumerate().for_each(|(t, masks)| {
         for (mask, block) in masks.iter_mut().zip(tile_blocks(list, t)) {
-            *mask = 0;
+            let mut both = every;
             for (&i, &j) in firsts[block.clone()].iter().zip(&seconds[block]) {
-                let (a, b) = (&xb[i as usize], &xb[j as usize]);
-                for k in 0..D {
-                    let safe = inside(a[k]) && inside(b[k]) && (a[k] - b[k]).abs() < reach;
-                    *mask |= u8::from(!safe) << k;
-                }
+                both &= deep[i as usize] & deep[j as usize];
             }
+            *mask = every & !both;
         }
     });
 }

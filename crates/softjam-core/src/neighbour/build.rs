@@ -235,6 +235,7 @@ impl<const D: usize> VerletList<D> {
         self.incoming = OnceLock::new();
         crate::reset_exact(&mut self.x_build, n);
         self.x_build.par_extend(pos.par_iter().copied());
+        self.cutoff = cutoff;
         self.builds += 1;
         self.generation = GENERATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         Ok(())

@@ -45,6 +45,8 @@ pub struct VerletList<const D: usize> {
     /// second in, made on first use; the simulator never needs it.
     incoming: OnceLock<Incoming>,
     x_build: Vec<Vector<D>>,
+    /// No pair of the list was farther apart than this at its build.
+    cutoff: f64,
     builds: u64,
     /// Different for every build of every list in the process, so that what was derived from
     /// one build (the force pass's caches) can tell it is stale.
@@ -91,6 +93,11 @@ impl<const D: usize> VerletList<D> {
     /// Positions at the last build (for the displacement criterion, `fields::Moved`).
     pub fn build_positions(&self) -> &[Vector<D>] {
         &self.x_build
+    }
+
+    /// No pair of the list was farther apart (minimum image) than this at its build.
+    pub fn cutoff(&self) -> f64 {
+        self.cutoff
     }
 
     pub fn len(&self) -> usize {
