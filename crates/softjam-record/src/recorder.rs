@@ -85,7 +85,8 @@ pub struct RecordSummary {
 }
 
 enum Job<const D: usize> {
-    Diagnostics(Diagnostics),
+    /// Consecutive rows, in order ([`Recorder::diagnostics`] sends them in batches).
+    Diagnostics(Vec<Diagnostics>),
     Frame(Arc<Frame<D>>),
     Checkpoint(Box<Checkpoint<D>>),
     Tracers(wire::TracerSample),
@@ -108,7 +109,18 @@ pub struct Recorder<const D: usize> {
     frames: Throttle,
     max_frames: usize,
     path: PathBuf,
+    /// Diagnostics rows not yet sent, and when the first of them came.
+    pending: Mutex<(Vec<Diagnostics>, Option<Instant>)>,
+    /// How long a row may wait in `pending`.
+    hold: Duration,
 }
+
+/// Diagnostics rows per message to the writer thread. One message per step woke that thread
+/// at every step (5000 times a second at N = 2^14), taking a core from the two simulation
+/// threads: `softjam-sim run` was 7-14 % slower than `bench` there
+/// (bench/run_vs_bench.py). Rows wait at most a quarter of the flush interval, so what a
+/// killed run loses is still bounded by that interval.
+const DIAGNOSTICS_BATCH: usize = 64;
 
 /// `dir/.name.PID.creating` (hidden, and unique to this process) when `path` is new or a
 /// regular file; `None` for anything else that exists there.
@@ -257,10 +269,31 @@ impl<const D: usize> Recorder<D> {
             frames,
             max_frames: opts.frames_in_flight.max(1),
             path: path.to_path_buf(),
+            pending: Mutex::new((Vec::with_capacity(DIAGNOSTICS_BATCH), None)),
+            hold: opts.flush_every / 4,
         })
     }
 
+    /// Sends `job` after the diagnostics rows still pending, so the file keeps the order of
+    /// the calls.
     fn send(&self, job: Job<D>) -> Result<(), RecordError> {
+        self.send_pending()?;
+        self.send_now(job)
+    }
+
+    fn send_pending(&self) -> Result<(), RecordError> {
+        let rows = {
+            let mut p = self.pending.lock().map_err(|_| self.stopped())?;
+            if p.0.is_empty() {
+                return Ok(());
+            }
+            p.1 = None;
+            std::mem::replace(&mut p.0, Vec::with_capacity(DIAGNOSTICS_BATCH))
+        };
+        self.send_now(Job::Diagnostics(rows))
+    }
+
+    fn send_now(&self, job: Job<D>) -> Result<(), RecordError> {
         let tx = self
             .tx
             .as_ref()
@@ -279,8 +312,20 @@ impl<const D: usize> Recorder<D> {
         RecordError::Stopped(format!("writing {}: {why}", self.path.display()))
     }
 
+    /// Queues one row of diagnostics; rows go to the writer in batches
+    /// ([`DIAGNOSTICS_BATCH`], or after a quarter of the flush interval, or before any other
+    /// message).
     pub fn diagnostics(&self, d: &Diagnostics) -> Result<(), RecordError> {
-        self.send(Job::Diagnostics(*d))
+        let due = {
+            let mut p = self.pending.lock().map_err(|_| self.stopped())?;
+            p.0.push(*d);
+            let since = *p.1.get_or_insert_with(Instant::now);
+            p.0.len() >= DIAGNOSTICS_BATCH || since.elapsed() >= self.hold
+        };
+        if due {
+            self.send_pending()?;
+        }
+        Ok(())
     }
 
     pub fn frame(&self, f: Frame<D>) -> Result<(), RecordError> {
@@ -331,9 +376,11 @@ impl<const D: usize> Recorder<D> {
 
     /// Writes the summary, chunk index and statistics and closes the file.
     pub fn finish(mut self) -> Result<RecordSummary, RecordError> {
+        let sent = self.send_pending();
         self.tx.take();
         match self.handle.take().map(|h| h.join()) {
-            Some(Ok(r)) => r,
+            // The writer's own error says more than the failed send that followed it.
+            Some(Ok(r)) => r.and_then(|s| sent.map(|()| s)),
             Some(Err(_)) => Err(RecordError::Stopped("recorder thread panicked".into())),
             None => Err(RecordError::Stopped("recorder already finished".into())),
         }
@@ -342,6 +389,7 @@ impl<const D: usize> Recorder<D> {
 
 impl<const D: usize> Drop for Recorder<D> {
     fn drop(&mut self) {
+        let _ = self.send_pending();
         self.tx.take();
         if let Some(h) = self.handle.take() {
             let _ = h.join();
@@ -391,6 +439,13 @@ struct Thread {
 }
 
 impl Thread {
+    fn channel(&self, topic: &str) -> Result<u16, RecordError> {
+        self.channels
+            .get(topic)
+            .copied()
+            .ok_or_else(|| RecordError::Stopped(format!("unknown topic {topic}")))
+    }
+
     fn run<const D: usize>(mut self, rx: Receiver<Job<D>>) -> Result<RecordSummary, RecordError> {
         let r = self.drain(rx);
         if let Err(e) = &r {
@@ -430,9 +485,29 @@ impl Thread {
                 let busy = Instant::now();
                 buf.clear();
                 let (topic, t, seq) = match &job {
-                    Job::Diagnostics(d) => {
-                        encode(&convert::diagnostics_to_wire(d), &mut buf)?;
-                        (topics::DIAGNOSTICS, log_time(d.t), d.step as u32)
+                    Job::Diagnostics(rows) => {
+                        // All rows but the last here; the last goes the common way below.
+                        let Some((last, rest)) = rows.split_last() else {
+                            continue;
+                        };
+                        let cid = self.channel(topics::DIAGNOSTICS)?;
+                        for d in rest {
+                            buf.clear();
+                            encode(&convert::diagnostics_to_wire(d), &mut buf)?;
+                            let t = log_time(d.t);
+                            let hdr = MessageHeader {
+                                channel_id: cid,
+                                sequence: d.step as u32,
+                                log_time: t,
+                                publish_time: t,
+                            };
+                            w.write_to_known_channel(&hdr, &buf).map_err(mcap_err)?;
+                            sum.messages += 1;
+                            sum.message_bytes += buf.len() as u64;
+                        }
+                        buf.clear();
+                        encode(&convert::diagnostics_to_wire(last), &mut buf)?;
+                        (topics::DIAGNOSTICS, log_time(last.t), last.step as u32)
                     }
                     Job::Frame(f) => {
                         encode(
@@ -463,10 +538,7 @@ impl Thread {
                         (topic.as_str(), *log_time, *sequence)
                     }
                 };
-                let cid = *self
-                    .channels
-                    .get(topic)
-                    .ok_or_else(|| RecordError::Stopped(format!("unknown topic {topic}")))?;
+                let cid = self.channel(topic)?;
                 let hdr = MessageHeader {
                     channel_id: cid,
                     sequence: seq,
