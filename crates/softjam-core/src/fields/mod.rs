@@ -297,14 +297,8 @@ fn take_forces<const D: usize>(acc: &[[AtomicU64; D]], out: &mut [Vector<D>]) ->
 /// returns |new − old|².
 #[inline(always)]
 fn take_force<const D: usize>(a: &[AtomicU64; D], o: &mut Vector<D>) -> f64 {
-    let mut d2 = 0.0;
-    for c in 0..D {
-        let f = f64::from_bits(a[c].load(Relaxed));
-        a[c].store(0, Relaxed);
-        let d = f - o[c];
-        d2 += d * d;
-        o[c] = f;
-    }
+    let (f, d2) = take_new_force(a, o);
+    *o = f;
     d2
 }
 
@@ -501,7 +495,8 @@ pub fn euler_step<const D: usize>(
 }
 
 /// The rest of [`euler_step`] for an x ← x + step outside the box: every component wrapped
-/// ([`PeriodicBox::wrap1`] leaves one inside as it is), the crossings added to `im`.
+/// ([`PeriodicBox::wrap1`] leaves one inside as it is), the crossings added to `im`, and the
+/// squared minimum-image distance from the build position.
 #[cold]
 #[inline(never)]
 fn crossed<const D: usize>(
@@ -515,15 +510,9 @@ fn crossed<const D: usize>(
         x[a] = v;
         im[a] += w;
     }
-    let mut d2 = 0.0;
-    for a in 0..D {
-        let d = x[a] - x_build[a];
-        d2 += d * d;
-    }
-    if d2 > bx.half_side() * bx.half_side() {
-        d2 = image_distance2(bx, x, x_build);
-    }
-    d2
+    // The same bits as the common path's plain difference wherever that is taken: the image
+    // leaves each component under L/2 as it is.
+    image_distance2(bx, x, x_build)
 }
 
 #[cold]
