@@ -361,15 +361,7 @@ fn drag_row(
 
 /// The `[dpd]` defaults of a run file, as solver parameters.
 fn default_dpd() -> softjam_sim::dpd::Params {
-    let d = softjam_sim::config::DpdConfig::default();
-    softjam_sim::dpd::Params {
-        zeta: d.zeta,
-        zeta0: d.zeta0,
-        weight: d.weight,
-        range: d.range,
-        tolerance: d.tolerance,
-        max_iterations: d.max_iterations,
-    }
+    softjam_sim::config::DpdConfig::default().params()
 }
 
 fn drag_table(args: &BenchArgs) -> Result<()> {

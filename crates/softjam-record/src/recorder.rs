@@ -484,30 +484,18 @@ impl Thread {
             if let Some(job) = job {
                 let busy = Instant::now();
                 buf.clear();
-                let (topic, t, seq) = match &job {
+                // A batch of diagnostics rows is written here row by row; any other job is
+                // one message (a frame two, with its point cloud), written after the match.
+                let single = match &job {
                     Job::Diagnostics(rows) => {
-                        // All rows but the last here; the last goes the common way below.
-                        let Some((last, rest)) = rows.split_last() else {
-                            continue;
-                        };
                         let cid = self.channel(topics::DIAGNOSTICS)?;
-                        for d in rest {
+                        for d in rows {
                             buf.clear();
                             encode(&convert::diagnostics_to_wire(d), &mut buf)?;
-                            let t = log_time(d.t);
-                            let hdr = MessageHeader {
-                                channel_id: cid,
-                                sequence: d.step as u32,
-                                log_time: t,
-                                publish_time: t,
-                            };
-                            w.write_to_known_channel(&hdr, &buf).map_err(mcap_err)?;
-                            sum.messages += 1;
-                            sum.message_bytes += buf.len() as u64;
+                            put(&mut w, &mut sum, (cid, d.step as u32, log_time(d.t)), &buf)
+                                .map_err(mcap_err)?;
                         }
-                        buf.clear();
-                        encode(&convert::diagnostics_to_wire(last), &mut buf)?;
-                        (topics::DIAGNOSTICS, log_time(last.t), last.step as u32)
+                        None
                     }
                     Job::Frame(f) => {
                         encode(
@@ -518,15 +506,15 @@ impl Thread {
                             ),
                             &mut buf,
                         )?;
-                        (topics::FRAMES, log_time(f.t), f.step as u32)
+                        Some((topics::FRAMES, log_time(f.t), f.step as u32))
                     }
                     Job::Checkpoint(c) => {
                         encode(&convert::checkpoint_to_wire(c), &mut buf)?;
-                        (topics::CHECKPOINTS, log_time(c.t), c.step as u32)
+                        Some((topics::CHECKPOINTS, log_time(c.t), c.step as u32))
                     }
                     Job::Tracers(s) => {
                         encode(s, &mut buf)?;
-                        (topics::TRACERS, log_time(s.t), s.step as u32)
+                        Some((topics::TRACERS, log_time(s.t), s.step as u32))
                     }
                     Job::Raw {
                         topic,
@@ -535,32 +523,19 @@ impl Thread {
                         data,
                     } => {
                         buf.extend_from_slice(data);
-                        (topic.as_str(), *log_time, *sequence)
+                        Some((topic.as_str(), *log_time, *sequence))
                     }
                 };
-                let cid = self.channel(topic)?;
-                let hdr = MessageHeader {
-                    channel_id: cid,
-                    sequence: seq,
-                    log_time: t,
-                    publish_time: t,
-                };
-                w.write_to_known_channel(&hdr, &buf).map_err(mcap_err)?;
+                if let Some((topic, t, seq)) = single {
+                    put(&mut w, &mut sum, (self.channel(topic)?, seq, t), &buf)
+                        .map_err(mcap_err)?;
+                }
                 sum.busy_s += busy.elapsed().as_secs_f64();
-                sum.messages += 1;
-                sum.message_bytes += buf.len() as u64;
                 if let (Job::Frame(f), Some(&pc)) = (&job, self.channels.get(topics::PARTICLES)) {
                     buf.clear();
                     encode(&convert::frame_to_point_cloud(f), &mut buf)?;
-                    let hdr = MessageHeader {
-                        channel_id: pc,
-                        sequence: seq,
-                        log_time: t,
-                        publish_time: t,
-                    };
-                    w.write_to_known_channel(&hdr, &buf).map_err(mcap_err)?;
-                    sum.messages += 1;
-                    sum.message_bytes += buf.len() as u64;
+                    put(&mut w, &mut sum, (pc, f.step as u32, log_time(f.t)), &buf)
+                        .map_err(mcap_err)?;
                 }
                 if let Job::Frame(_) = job {
                     sum.frames += 1;
@@ -588,6 +563,26 @@ impl Thread {
         sum.bytes_on_disk = std::fs::metadata(&self.path).map(|m| m.len()).unwrap_or(0);
         Ok(sum)
     }
+}
+
+/// Writes one message (channel, sequence, log time, which is also its publish time) and
+/// counts it in `sum`.
+fn put(
+    w: &mut Writer,
+    sum: &mut RecordSummary,
+    (channel_id, sequence, t): (u16, u32, u64),
+    data: &[u8],
+) -> Result<(), mcap::McapError> {
+    let hdr = MessageHeader {
+        channel_id,
+        sequence,
+        log_time: t,
+        publish_time: t,
+    };
+    w.write_to_known_channel(&hdr, data)?;
+    sum.messages += 1;
+    sum.message_bytes += data.len() as u64;
+    Ok(())
 }
 
 /// V_i of every particle of a frame, from a contact list built here (off the simulation thread).

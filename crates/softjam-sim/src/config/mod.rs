@@ -198,6 +198,21 @@ pub struct DpdConfig {
     pub max_iterations: u32,
 }
 
+impl DpdConfig {
+    /// These settings as the solver's parameters (unchecked: [`RunConfig::validate`] checks
+    /// them).
+    pub fn params(&self) -> crate::dpd::Params {
+        crate::dpd::Params {
+            zeta: self.zeta,
+            zeta0: self.zeta0,
+            weight: self.weight,
+            range: self.range,
+            tolerance: self.tolerance,
+            max_iterations: self.max_iterations,
+        }
+    }
+}
+
 impl Default for DpdConfig {
     fn default() -> Self {
         Self {

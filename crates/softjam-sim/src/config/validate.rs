@@ -55,14 +55,7 @@ impl RunConfig {
                 "the stabilized integrator needs weight = \"contact\" with drag = \"dpd\": its stage count uses the bound ρ ≤ 2/(ζ D_min²), which a weight vanishing at contact does not have",
             ));
         }
-        Ok(Some(crate::dpd::Params {
-            zeta: d.zeta,
-            zeta0: d.zeta0,
-            weight: d.weight,
-            range: d.range,
-            tolerance: d.tolerance,
-            max_iterations: d.max_iterations,
-        }))
+        Ok(Some(d.params()))
     }
 
     pub fn from_toml(text: &str) -> Result<Self, ConfigError> {
