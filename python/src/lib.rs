@@ -26,6 +26,10 @@ pub(crate) fn error(e: impl std::fmt::Display) -> PyErr {
 
 #[pymodule]
 fn _softjam(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // An ImportError that says why rather than SIGILL on a CPU without the build's
+    // extensions (the module's own code may use them from here on).
+    softjam_core::cpu::check()
+        .map_err(|e| pyo3::exceptions::PyImportError::new_err(format!("softjam: {e}")))?;
     m.add("SoftjamError", m.py().get_type::<SoftjamError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_class::<recording::Recording>()?;

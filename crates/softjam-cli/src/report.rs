@@ -41,3 +41,13 @@ mod tests {
         assert_eq!(error_chain(&e), "outer: inner");
     }
 }
+
+/// Ends the process with a message (exit status 2, as for any error) when this CPU lacks an
+/// instruction-set extension the build uses; the first call of each binary's main, before any
+/// code of this workspace that may use them.
+pub fn exit_if_unsupported_cpu(binary: &str) {
+    if let Err(e) = softjam_core::cpu::check() {
+        eprintln!("{binary}: error: {e}");
+        std::process::exit(2);
+    }
+}

@@ -1,6 +1,7 @@
 //! Geometry, potential, neighbour search and per-particle fields of the softjam model
 //! (`shared/docs/MODEL.md`). No I/O and no integrator: the analysis side links this crate alone.
 
+pub mod cpu;
 pub mod fields;
 pub mod frame;
 pub mod geometry;

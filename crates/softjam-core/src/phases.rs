@@ -162,12 +162,12 @@ mod tests {
             rayon::join(
                 || {
                     run_phases(&[50, 50], |_, _| {
-                        drop(count.fetch_add(1, Ordering::Relaxed))
+                        count.fetch_add(1, Ordering::Relaxed);
                     })
                 },
                 || {
                     run_phases(&[50, 50], |_, _| {
-                        drop(count.fetch_add(1, Ordering::Relaxed))
+                        count.fetch_add(1, Ordering::Relaxed);
                     })
                 },
             )

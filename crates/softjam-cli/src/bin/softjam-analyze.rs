@@ -56,6 +56,7 @@ struct ViewCmd {
 }
 
 fn main() -> ExitCode {
+    softjam_cli::report::exit_if_unsupported_cpu("softjam-analyze");
     // Inside the pool, as softjam-sim does: a parallel loop started from outside it waits on
     // a condition variable, which costs more than some of the per-frame loops here.
     let r = rayon::ThreadPoolBuilder::new()

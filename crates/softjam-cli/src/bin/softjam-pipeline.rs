@@ -58,6 +58,7 @@ fn default_sigpipe() {
 
 fn main() -> ExitCode {
     default_sigpipe();
+    softjam_cli::report::exit_if_unsupported_cpu("softjam-pipeline");
     let r: Result<()> = match Cli::parse().cmd {
         Cmd::Run {
             file,

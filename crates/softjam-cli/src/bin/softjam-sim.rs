@@ -72,6 +72,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    softjam_cli::report::exit_if_unsupported_cpu("softjam-sim");
     match real_main() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
