@@ -4,10 +4,12 @@
 For each case of the peer protocol (the peers' own initial configuration, fixed dt = 0.05,
 skin 0.3), this times the same steps both ways, alternated for --rounds rounds:
 - `softjam-sim run` with the default recording (diagnostics every step, zstd, no frames) for
-  600 steps and for 100 steps; the difference of the two run-loop wall times (as the run
-  prints them) is the cost of steps 100..600, without start-up and the initial list build;
-- `softjam-sim bench --protocol peer` (100 warm-up steps, 500 timed), the same steps with no
+  100 + S steps and for 100 steps; the difference of the two run-loop wall times (as the run
+  prints them) is the cost of steps 100..100 + S, without start-up and the initial list build;
+- `softjam-sim bench --protocol peer` (100 warm-up steps, S timed), the same steps with no
   recorder.
+S is --steps (default 1500: at d = 2, N = 2^14 that is about half a second, where 500 steps,
+a fifth of a second, moved by ±30 % between rounds on a shared machine).
 It prints the medians in particle-steps per second and run / bench.
 
 Run from the project root after `cargo build --release` (the peers' venv is only needed to
@@ -42,9 +44,10 @@ def run_wall(d, n, phi, csv, steps, threads, tmp):
     return float(m.group(1))
 
 
-def bench(d, n, csv_dir, threads):
+def bench(d, n, csv_dir, threads, steps=500):
     out = subprocess.run([softjam_bin(), "bench", "--json", "--protocol", "peer", "--dim", str(d), "--n", str(n),
-                          "--threads", str(threads), "--init-dir", csv_dir], capture_output=True, text=True, check=True)
+                          "--threads", str(threads), "--init-dir", csv_dir, "--steps", str(steps)],
+                         capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])["particle_steps_per_s"]
 
 
@@ -52,6 +55,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=1500, help="timed steps after the 100 warm-up steps")
     ap.add_argument("--case", action="append", help="d,n,phi (default: every case of compare_peers)")
     a = ap.parse_args()
     cases = [tuple(t(v) for t, v in zip((int, int, float), c.split(","))) for c in a.case] if a.case else CASES
@@ -61,10 +65,10 @@ def main():
             csv = write_csv(d, n, phi, tmp)
             runs, benches = [], []
             for _ in range(a.rounds):
-                w600 = run_wall(d, n, phi, csv, 600, a.threads, tmp)
+                w_all = run_wall(d, n, phi, csv, 100 + a.steps, a.threads, tmp)
                 w100 = run_wall(d, n, phi, csv, 100, a.threads, tmp)
-                runs.append(500 * n / (w600 - w100))
-                benches.append(bench(d, n, tmp, a.threads))
+                runs.append(a.steps * n / (w_all - w100))
+                benches.append(bench(d, n, tmp, a.threads, a.steps))
             r, b = statistics.median(runs), statistics.median(benches)
             print(f"d={d} N=2^{n.bit_length() - 1} phi={phi:<5} {r:10.3e} {b:10.3e} {r / b:9.2f}", flush=True)
 
