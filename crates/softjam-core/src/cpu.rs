@@ -14,9 +14,10 @@ pub struct Unsupported {
     bits: u16,
 }
 
-/// The extensions checked (x86-64-v3's beyond the baseline), in the order of the bits.
-pub const NAMES: [&str; 10] = [
-    "avx", "avx2", "fma", "bmi1", "bmi2", "f16c", "lzcnt", "movbe", "popcnt", "sse4.2",
+/// The extensions checked (x86-64-v3's beyond the baseline, and AVX-512's foundation for a
+/// build with `-C target-cpu=native` on a CPU that has it), in the order of the bits.
+pub const NAMES: [&str; 11] = [
+    "avx", "avx2", "fma", "bmi1", "bmi2", "f16c", "lzcnt", "movbe", "popcnt", "sse4.2", "avx512f",
 ];
 
 impl Unsupported {
@@ -39,8 +40,8 @@ impl fmt::Display for Unsupported {
             f.write_str(name)?;
         }
         f.write_str(
-            "); it was built for x86-64-v3 (.cargo/config.toml). Rebuild for this CPU with \
-             RUSTFLAGS=\"-C target-cpu=native\" (or \"-C target-cpu=x86-64\")",
+            "); the default build targets x86-64-v3 (.cargo/config.toml). Rebuild for this CPU \
+             with RUSTFLAGS=\"-C target-cpu=native\" (or \"-C target-cpu=x86-64\")",
         )
     }
 }
@@ -58,6 +59,7 @@ const BUILT: u16 = {
         cfg!(all(target_arch = "x86_64", target_feature = "movbe")),
         cfg!(all(target_arch = "x86_64", target_feature = "popcnt")),
         cfg!(all(target_arch = "x86_64", target_feature = "sse4.2")),
+        cfg!(all(target_arch = "x86_64", target_feature = "avx512f")),
     ];
     let mut bits = 0;
     let mut k = 0;
@@ -117,7 +119,8 @@ fn unsupported(built: u16, f: Flags) -> Result<(), Unsupported> {
         | bit(f.ext_ecx, 5) << 6
         | bit(f.l1_ecx, 22) << 7
         | bit(f.l1_ecx, 23) << 8
-        | bit(f.l1_ecx, 20) << 9;
+        | bit(f.l1_ecx, 20) << 9
+        | bit(f.l7_ebx, 16) << 10;
     match built & !has {
         0 => Ok(()),
         bits => Err(Unsupported { bits }),
@@ -128,10 +131,10 @@ fn unsupported(built: u16, f: Flags) -> Result<(), Unsupported> {
 mod tests {
     use super::*;
 
-    /// Haswell's flags: every extension of x86-64-v3, with OSXSAVE.
-    const HASWELL: Flags = Flags {
+    /// Every extension checked, with OSXSAVE (Haswell's flags and AVX-512F).
+    const ALL_FLAGS: Flags = Flags {
         l1_ecx: (1 << 28) | (1 << 27) | (1 << 12) | (1 << 29) | (1 << 22) | (1 << 23) | (1 << 20),
-        l7_ebx: (1 << 5) | (1 << 3) | (1 << 8),
+        l7_ebx: (1 << 5) | (1 << 3) | (1 << 8) | (1 << 16),
         ext_ecx: 1 << 5,
     };
 
@@ -145,7 +148,7 @@ mod tests {
     #[test]
     fn each_extension_is_read_from_its_own_cpuid_bit() {
         let all = (1u16 << NAMES.len()) - 1;
-        assert_eq!(unsupported(all, HASWELL), Ok(()));
+        assert_eq!(unsupported(all, ALL_FLAGS), Ok(()));
         // Clearing one CPUID bit at a time takes away exactly the extension it stands for.
         let bits = [
             (0, 28, "avx"),
@@ -158,9 +161,10 @@ mod tests {
             (0, 22, "movbe"),
             (0, 23, "popcnt"),
             (0, 20, "sse4.2"),
+            (1, 16, "avx512f"),
         ];
         for (word, b, name) in bits {
-            let mut f = HASWELL;
+            let mut f = ALL_FLAGS;
             let w = [&mut f.l1_ecx, &mut f.l7_ebx, &mut f.ext_ecx];
             *w.into_iter().nth(word).unwrap() &= !(1 << b);
             let e = unsupported(all, f).expect_err(name);
@@ -174,8 +178,8 @@ mod tests {
     #[test]
     fn avx_without_os_support_counts_as_missing() {
         let f = Flags {
-            l1_ecx: HASWELL.l1_ecx & !(1 << 27),
-            ..HASWELL
+            l1_ecx: ALL_FLAGS.l1_ecx & !(1 << 27),
+            ..ALL_FLAGS
         };
         let e = unsupported(0b1, f).expect_err("OSXSAVE clear");
         assert_eq!(e.missing().collect::<Vec<_>>(), vec!["avx"]);
