@@ -44,7 +44,7 @@ def run_wall(d, n, phi, csv, steps, threads, tmp):
     return float(m.group(1))
 
 
-def bench(d, n, csv_dir, threads, steps=500):
+def bench(d, n, csv_dir, threads, steps):
     out = subprocess.run([softjam_bin(), "bench", "--json", "--protocol", "peer", "--dim", str(d), "--n", str(n),
                           "--threads", str(threads), "--init-dir", csv_dir, "--steps", str(steps)],
                          capture_output=True, text=True, check=True)

@@ -7,26 +7,47 @@
 
 use std::fmt;
 
-/// The extensions the build enabled that this CPU lacks: a bit per entry of [`NAMES`], so
+/// The extensions the build enabled that this CPU lacks: a bit per entry of [`FEATURES`], so
 /// that nothing here is wide enough for the compiler to move with vector instructions.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Unsupported {
     bits: u16,
 }
 
+/// (name, whether the build enabled it).
+macro_rules! built {
+    ($name:literal) => {
+        (
+            $name,
+            cfg!(all(target_arch = "x86_64", target_feature = $name)),
+        )
+    };
+}
+
 /// The extensions checked (x86-64-v3's beyond the baseline, and AVX-512's foundation for a
-/// build with `-C target-cpu=native` on a CPU that has it), in the order of the bits.
-pub const NAMES: [&str; 11] = [
-    "avx", "avx2", "fma", "bmi1", "bmi2", "f16c", "lzcnt", "movbe", "popcnt", "sse4.2", "avx512f",
+/// build with `-C target-cpu=native` on a CPU that has it), in the order of the bits, each
+/// with whether the build enabled it.
+const FEATURES: [(&str, bool); 11] = [
+    built!("avx"),
+    built!("avx2"),
+    built!("fma"),
+    built!("bmi1"),
+    built!("bmi2"),
+    built!("f16c"),
+    built!("lzcnt"),
+    built!("movbe"),
+    built!("popcnt"),
+    built!("sse4.2"),
+    built!("avx512f"),
 ];
 
 impl Unsupported {
     pub fn missing(&self) -> impl Iterator<Item = &'static str> + '_ {
-        NAMES
+        FEATURES
             .iter()
             .enumerate()
             .filter(|&(k, _)| self.bits >> k & 1 == 1)
-            .map(|(_, &name)| name)
+            .map(|(_, &(name, _))| name)
     }
 }
 
@@ -46,25 +67,12 @@ impl fmt::Display for Unsupported {
     }
 }
 
-/// The bits of [`NAMES`] that the build enabled.
+/// The bits of [`FEATURES`] that the build enabled.
 const BUILT: u16 = {
-    let on = [
-        cfg!(all(target_arch = "x86_64", target_feature = "avx")),
-        cfg!(all(target_arch = "x86_64", target_feature = "avx2")),
-        cfg!(all(target_arch = "x86_64", target_feature = "fma")),
-        cfg!(all(target_arch = "x86_64", target_feature = "bmi1")),
-        cfg!(all(target_arch = "x86_64", target_feature = "bmi2")),
-        cfg!(all(target_arch = "x86_64", target_feature = "f16c")),
-        cfg!(all(target_arch = "x86_64", target_feature = "lzcnt")),
-        cfg!(all(target_arch = "x86_64", target_feature = "movbe")),
-        cfg!(all(target_arch = "x86_64", target_feature = "popcnt")),
-        cfg!(all(target_arch = "x86_64", target_feature = "sse4.2")),
-        cfg!(all(target_arch = "x86_64", target_feature = "avx512f")),
-    ];
     let mut bits = 0;
     let mut k = 0;
-    while k < on.len() {
-        bits |= (on[k] as u16) << k;
+    while k < FEATURES.len() {
+        bits |= (FEATURES[k].1 as u16) << k;
         k += 1;
     }
     bits
@@ -147,7 +155,7 @@ mod tests {
 
     #[test]
     fn each_extension_is_read_from_its_own_cpuid_bit() {
-        let all = (1u16 << NAMES.len()) - 1;
+        let all = (1u16 << FEATURES.len()) - 1;
         assert_eq!(unsupported(all, ALL_FLAGS), Ok(()));
         // Clearing one CPUID bit at a time takes away exactly the extension it stands for.
         let bits = [
@@ -170,8 +178,28 @@ mod tests {
             let e = unsupported(all, f).expect_err(name);
             assert_eq!(e.missing().collect::<Vec<_>>(), vec![name]);
             // A build without that extension does not need it.
-            let k = NAMES.iter().position(|&n| n == name).unwrap();
+            let k = FEATURES.iter().position(|&(n, _)| n == name).unwrap();
             assert_eq!(unsupported(all & !(1 << k), f), Ok(()));
+        }
+    }
+
+    #[test]
+    fn the_build_bits_are_the_build_target_features() {
+        let on = [
+            cfg!(all(target_arch = "x86_64", target_feature = "avx")),
+            cfg!(all(target_arch = "x86_64", target_feature = "avx2")),
+            cfg!(all(target_arch = "x86_64", target_feature = "fma")),
+            cfg!(all(target_arch = "x86_64", target_feature = "bmi1")),
+            cfg!(all(target_arch = "x86_64", target_feature = "bmi2")),
+            cfg!(all(target_arch = "x86_64", target_feature = "f16c")),
+            cfg!(all(target_arch = "x86_64", target_feature = "lzcnt")),
+            cfg!(all(target_arch = "x86_64", target_feature = "movbe")),
+            cfg!(all(target_arch = "x86_64", target_feature = "popcnt")),
+            cfg!(all(target_arch = "x86_64", target_feature = "sse4.2")),
+            cfg!(all(target_arch = "x86_64", target_feature = "avx512f")),
+        ];
+        for (k, &on) in on.iter().enumerate() {
+            assert_eq!(BUILT >> k & 1 == 1, on, "{}", FEATURES[k].0);
         }
     }
 
