@@ -5,8 +5,9 @@ For each case of the peer protocol (uniform start, 100 warm-up steps at fixed dt
 timed steps, skin 0.3), this takes the peers' own initial configuration, converts it to the CSV
 that `softjam-sim --init` reads, and alternates LAMMPS (serial and 2 MPI ranks) with
 `softjam-sim bench` (1 and 2 threads) for --rounds rounds, so machine noise hits both alike.
-It prints medians, the speed ratio softjam(2 threads) / LAMMPS(MPI x 2), and the relative
-difference of the energy per particle after the 600 steps.
+It prints medians, the speed ratio softjam(2 threads) / LAMMPS(MPI x 2) with the lowest and
+highest ratio of a single round (how far the machine moved it), softjam's 2 threads / 1 thread,
+and the relative difference of the energy per particle after the 600 steps.
 
 Set-up of the peers: ../shared/peers/README.md (a venv at /tmp/peers/venv). Run with that
 venv's python from the project root, after `cargo build --release`:
@@ -66,7 +67,7 @@ def main():
     csv_dir = os.path.join(os.environ.get("PEERS_DATA", "/tmp/peers/data"), "csv")
     os.makedirs(csv_dir, exist_ok=True)
     print(f"{'case':<18} {'LAMMPS 1':>10} {'LAMMPS MPI2':>12} {'softjam 1T':>11} {'softjam 2T':>11} "
-          f"{'2T/MPI2':>8} {'E/N softjam':>22} {'E/N LAMMPS':>22} {'rel diff':>9} {'B/N':>6}")
+          f"{'2T/MPI2':>8} {'per round':>10} {'2T/1T':>6} {'E/N softjam':>22} {'E/N LAMMPS':>22} {'rel diff':>9} {'B/N':>6}")
     for d, n, phi in CASES:
         if args.only_n and n != args.only_n:
             continue
@@ -86,8 +87,11 @@ def main():
             e_l, e_s, bpn = b["E_per_particle_end"], s2["e_per_particle_end"], s2["peak_bytes_per_particle"]
         m = {k: statistics.median(v) for k, v in res.items()}
         rel = abs(e_s - e_l) / abs(e_l)
+        # The ratio of each round's pair (run minutes apart): how far the machine moved it.
+        per_round = [s / l for s, l in zip(res["s2"], res["l2"])]
+        spread = f"{min(per_round):.2f}-{max(per_round):.2f}"
         print(f"d={d} N=2^{n.bit_length() - 1:<2} phi={phi:<4} {m['l1']:>10.3e} {m['l2']:>12.3e} {m['s1']:>11.3e} "
-              f"{m['s2']:>11.3e} {m['s2'] / m['l2']:>8.2f} {e_s:>22.15e} {e_l:>22.15e} {rel:>9.1e} {bpn:>6.0f}",
+              f"{m['s2']:>11.3e} {m['s2'] / m['l2']:>8.2f} {spread:>10} {m['s2'] / m['s1']:>6.2f} {e_s:>22.15e} {e_l:>22.15e} {rel:>9.1e} {bpn:>6.0f}",
               flush=True)
 
 
