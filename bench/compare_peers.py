@@ -87,7 +87,7 @@ def main():
             e_l, e_s, bpn = b["E_per_particle_end"], s2["e_per_particle_end"], s2["peak_bytes_per_particle"]
         m = {k: statistics.median(v) for k, v in res.items()}
         rel = abs(e_s - e_l) / abs(e_l)
-        # The ratio of each round's pair (run minutes apart): how far the machine moved it.
+        # The ratio within each round (its two runs seconds apart): how far the machine moved it.
         per_round = [s / l for s, l in zip(res["s2"], res["l2"])]
         spread = f"{min(per_round):.2f}-{max(per_round):.2f}"
         print(f"d={d} N=2^{n.bit_length() - 1:<2} phi={phi:<4} {m['l1']:>10.3e} {m['l2']:>12.3e} {m['s1']:>11.3e} "
