@@ -4,11 +4,15 @@
 //! each Thrift list from its header with `Vec::with_capacity(n)` before reading an element (a
 //! corrupt footer that claims 2·10⁸ key-value pairs asks for 10 GB), and a page whose header
 //! gives a negative `num_values` has it cast to `usize` for a bitmap's capacity (an abort).
-//! Both were found by the `init_parquet` fuzz target. This walks the footer and every page
-//! header as generic Thrift, checks each list, map and string against the bytes that follow it
-//! (every element takes at least one), and checks the row and value counts and page sizes
-//! that Polars allocates by: not negative, and bounded by the file's own size. A valid table
-//! passes unchanged to Polars.
+//! It also reads each field and list element it knows as the type it expects, whatever type
+//! the bytes declare: a footer whose list of row groups declares integers would be walked
+//! here as integers and read there as row groups whose pages were never checked (a negative
+//! value count again: a 2^61-byte bitmap). All three were found by the `init_parquet` fuzz
+//! target. This walks the footer and every page header as generic Thrift, requires the types
+//! that Polars expects of the fields and lists it reads, checks each list, map and string
+//! against the bytes that follow it (every element takes at least one), and checks the row
+//! and value counts and page sizes that Polars allocates by: not negative, and bounded by the
+//! file's own size. A valid table passes unchanged to Polars.
 
 /// Nesting deeper than this is refused: Parquet's own footer nests about six structs deep.
 const MAX_DEPTH: usize = 32;
@@ -161,71 +165,121 @@ fn walk(
         types,
         visit: &mut visit,
     };
-    w.value(STRUCT, 0)?;
+    w.value(STRUCT, 0, None)?;
     Ok(w.at)
 }
 
 const STRUCT: u8 = 12;
 
-/// The Thrift type that Polars reads field `id` of the struct at `path` as, where it reads it.
-type Types = fn(&[i16], i16) -> Option<u8>;
+/// What Polars reads field `id` of the struct at `path` as, where it reads it.
+type Types = fn(&[i16], i16) -> Option<Want>;
+
+/// A field's compact type and, for a list, its elements' type: Polars reads both as it
+/// expects them whatever the bytes declare, so a file that declares others is read
+/// differently there than here.
+#[derive(Clone, Copy)]
+struct Want {
+    t: u8,
+    of: Option<u8>,
+}
+
+const fn is(t: u8) -> Option<Want> {
+    Some(Want { t, of: None })
+}
+
+const fn list_of(e: u8) -> Option<Want> {
+    Some(Want {
+        t: LIST,
+        of: Some(e),
+    })
+}
+
+/// Whether a value declared `got` is read alike when `want` is expected (the two booleans
+/// are one type).
+fn same(want: u8, got: u8) -> bool {
+    want == got || (want <= 2 && got <= 2)
+}
 
 const BOOL: u8 = 1;
+const BYTE: u8 = 3;
+const I16: u8 = 4;
 const I32: u8 = 5;
 const I64: u8 = 6;
 const BINARY: u8 = 8;
 const LIST: u8 = 9;
 
-/// FileMetaData and what it holds (parquet.thrift).
-fn footer_type(path: &[i16], id: i16) -> Option<u8> {
+/// FileMetaData and what it holds (parquet.thrift), as far as polars-parquet 0.55's footer
+/// decoder (`handwritten_thrift/file_metadata_thrift.rs`) reads it; other fields it skips by
+/// their declared type, as the walk does.
+fn footer_type(path: &[i16], id: i16) -> Option<Want> {
     match (path, id) {
         // FileMetaData
-        ([], 1) => Some(I32),
-        ([], 2 | 4 | 5 | 7) => Some(LIST),
-        ([], 3) => Some(I64),
-        ([], 6) => Some(BINARY),
+        ([], 1) => is(I32),
+        ([], 2 | 4 | 5 | 7) => list_of(STRUCT),
+        ([], 3) => is(I64),
+        ([], 6) => is(BINARY),
         // SchemaElement
-        ([2], 1..=3 | 5..=9) => Some(I32),
-        ([2], 4) => Some(BINARY),
-        ([2], 10) => Some(STRUCT),
+        ([2], 1..=3 | 5..=9) => is(I32),
+        ([2], 4) => is(BINARY),
+        ([2], 10) => is(STRUCT),
+        // LogicalType (a union of structs), DecimalType, TimeType and TimestampType (with
+        // their TimeUnit union), IntType
+        ([2, 10], 1..=8 | 10..=15) => is(STRUCT),
+        ([2, 10, 5], 1 | 2) => is(I32),
+        ([2, 10, 7 | 8], 1) => is(BOOL),
+        ([2, 10, 7 | 8], 2) => is(STRUCT),
+        ([2, 10, 7 | 8, 2], 1..=3) => is(STRUCT),
+        ([2, 10, 10], 1) => is(BYTE),
+        ([2, 10, 10], 2) => is(BOOL),
         // RowGroup
-        ([4], 1 | 4) => Some(LIST),
-        ([4], 2 | 3) => Some(I64),
+        ([4], 1 | 4) => list_of(STRUCT),
+        ([4], 2 | 3 | 5 | 6) => is(I64),
+        ([4], 7) => is(I16),
+        // SortingColumn
+        ([4, 4], 1) => is(I32),
+        ([4, 4], 2 | 3) => is(BOOL),
         // ColumnChunk
-        ([4, 1], 1) => Some(BINARY),
-        ([4, 1], 2 | 4 | 6) => Some(I64),
-        ([4, 1], 3) => Some(STRUCT),
-        ([4, 1], 5 | 7) => Some(I32),
+        ([4, 1], 1) => is(BINARY),
+        ([4, 1], 2 | 4 | 6) => is(I64),
+        ([4, 1], 3) => is(STRUCT),
+        ([4, 1], 5 | 7) => is(I32),
         // ColumnMetaData
-        ([4, 1, 3], 1 | 4 | 15) => Some(I32),
-        ([4, 1, 3], 2 | 3 | 8) => Some(LIST),
-        ([4, 1, 3], 5..=7 | 9..=11 | 14) => Some(I64),
-        ([4, 1, 3], 12) => Some(STRUCT),
+        ([4, 1, 3], 1 | 4 | 15) => is(I32),
+        ([4, 1, 3], 2) => list_of(I32),
+        ([4, 1, 3], 3) => list_of(BINARY),
+        ([4, 1, 3], 5..=7 | 9..=11 | 14) => is(I64),
+        ([4, 1, 3], 12) => is(STRUCT),
         // Statistics
-        ([4, 1, 3, 12], 1 | 2 | 5 | 6) => Some(BINARY),
-        ([4, 1, 3, 12], 3 | 4) => Some(I64),
-        ([4, 1, 3, 12], 7 | 8) => Some(BOOL),
-        // KeyValue (file and column)
-        ([5] | [4, 1, 3, 8], 1 | 2) => Some(BINARY),
+        ([4, 1, 3, 12], 1 | 2 | 5 | 6) => is(BINARY),
+        ([4, 1, 3, 12], 3 | 4) => is(I64),
+        ([4, 1, 3, 12], 7 | 8) => is(BOOL),
+        // KeyValue
+        ([5], 1 | 2) => is(BINARY),
+        // ColumnOrder (a union of empty structs)
+        ([7], 1 | 2) => is(STRUCT),
         _ => None,
     }
 }
 
-/// PageHeader and its page kinds.
-fn page_type(path: &[i16], id: i16) -> Option<u8> {
+/// PageHeader and its page kinds, as polars-parquet-format 0.1 reads them.
+fn page_type(path: &[i16], id: i16) -> Option<Want> {
     match (path, id) {
-        ([], 1..=4) => Some(I32),
-        ([], 5..=8) => Some(STRUCT),
+        ([], 1..=4) => is(I32),
+        ([], 5..=8) => is(STRUCT),
         // DataPageHeader
-        ([5], 1..=4) => Some(I32),
-        ([5], 5) => Some(STRUCT),
+        ([5], 1..=4) => is(I32),
+        ([5], 5) => is(STRUCT),
         // DictionaryPageHeader
-        ([7], 1 | 2) => Some(I32),
-        ([7], 3) => Some(BOOL),
+        ([7], 1 | 2) => is(I32),
+        ([7], 3) => is(BOOL),
         // DataPageHeaderV2
-        ([8], 1..=6) => Some(I32),
-        ([8], 7) => Some(BOOL),
-        ([8], 8) => Some(STRUCT),
+        ([8], 1..=6) => is(I32),
+        ([8], 7) => is(BOOL),
+        ([8], 8) => is(STRUCT),
+        // Statistics of a v1 or v2 data page
+        ([5, 5] | [8, 8], 1 | 2 | 5 | 6) => is(BINARY),
+        ([5, 5] | [8, 8], 3 | 4) => is(I64),
+        ([5, 5] | [8, 8], 7 | 8) => is(BOOL),
         _ => None,
     }
 }
@@ -301,11 +355,12 @@ impl Walk<'_, '_> {
         if t == 1 || t == 2 {
             return self.skip(1);
         }
-        self.value(t, depth + 1)
+        self.value(t, depth + 1, None)
     }
 
-    /// One value of compact type `t` (a struct's field type or a container's element type).
-    fn value(&mut self, t: u8, depth: usize) -> Result<(), String> {
+    /// One value of compact type `t` (a struct's field type or a container's element type);
+    /// `of`, the element type that a list must declare.
+    fn value(&mut self, t: u8, depth: usize, of: Option<u8>) -> Result<(), String> {
         if depth > MAX_DEPTH {
             return Err(format!(
                 "nested deeper than {MAX_DEPTH} at byte {}",
@@ -331,6 +386,14 @@ impl Walk<'_, '_> {
                 let mut n = u64::from(h >> 4);
                 if n == 15 {
                     n = self.varint()?;
+                }
+                let got = h & 0x0f;
+                if let Some(want) = of.filter(|&want| !same(want, got)) {
+                    let id = self.path.last().copied().unwrap_or(0);
+                    return Err(format!(
+                        "field {id}, a list at byte {}, holds Thrift type {got}, not {want}",
+                        self.at - 1
+                    ));
                 }
                 let n = self.count(n, "list")?;
                 for _ in 0..n {
@@ -364,19 +427,15 @@ impl Walk<'_, '_> {
                         0 => self.int()? as i16, // an id that does not fit the delta
                         d => id.wrapping_add(i16::from(d)),
                     };
-                    if let Some(want) = (self.types)(&self.path, id) {
-                        // Polars reads a known field as its type whatever the header says,
-                        // so a field of another type would be read differently there.
-                        let same = want == ft || (want <= 2 && ft <= 2);
-                        if !same {
-                            return Err(format!(
-                                "field {id} at byte {} has Thrift type {ft}, not {want}",
-                                self.at
-                            ));
-                        }
+                    let want = (self.types)(&self.path, id);
+                    if let Some(w) = want.filter(|w| !same(w.t, ft)) {
+                        return Err(format!(
+                            "field {id} at byte {} has Thrift type {ft}, not {}",
+                            self.at, w.t
+                        ));
                     }
                     self.path.push(id);
-                    let r = self.value(ft, depth + 1);
+                    let r = self.value(ft, depth + 1, want.and_then(|w| w.of));
                     self.path.pop();
                     r?;
                 }
@@ -400,9 +459,10 @@ mod tests {
 
     #[test]
     fn a_footer_that_fits_passes() {
-        // field 1 i32 = 1; field 2 list<i32> of 2; field 3 i64 = 2 rows; field 6 string "ab"
+        // field 1 i32 = 1; field 2 a list of two empty structs; field 3 i64 = 2 rows; field
+        // 6 string "ab"
         let footer = [
-            0x15, 0x02, 0x19, 0x25, 0x02, 0x04, 0x16, 0x04, 0x38, 0x02, b'a', b'b', 0x00,
+            0x15, 0x02, 0x19, 0x2c, 0x00, 0x00, 0x16, 0x04, 0x38, 0x02, b'a', b'b', 0x00,
         ];
         assert_eq!(check(&file(&footer)), Ok(()));
     }
@@ -446,6 +506,20 @@ mod tests {
         // The same page with 2 values passes.
         b[12] = 0x04;
         assert_eq!(check(&b), Ok(()));
+    }
+
+    #[test]
+    fn a_list_of_another_element_type_is_refused() {
+        // field 4 (row_groups), a list of one element declared i64 where Polars reads structs
+        let footer = [0x36, 0x04, 0x19, 0x16, 0x19, 0x00];
+        let e = check(&file(&footer)).unwrap_err();
+        assert!(
+            e.contains("field 4, a list at byte 3, holds Thrift type 6, not 12"),
+            "{e}"
+        );
+        // The same list declared as structs (one empty row group) is walked into.
+        let footer = [0x36, 0x04, 0x19, 0x1c, 0x00, 0x00];
+        assert_eq!(check(&file(&footer)), Ok(()));
     }
 
     #[test]
