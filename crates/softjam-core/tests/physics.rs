@@ -416,6 +416,80 @@ fn cell_order_does_not_depend_on_the_thread_count() {
     assert_eq!(one, order(8));
 }
 
+/// The simulator's build from its cell sort (the cells taken from the sort, 1/D_ij worked out
+/// with the rows) is the plain build pair for pair, its 1/D_ij are those of the radii, and a
+/// force pass over it gives the forces and sums of a list that carries no 1/D_ij (built with a
+/// cutoff function, the pass then works them out itself) bit for bit.
+fn build_from_the_cell_sort_is_the_plain_build<const D: usize>(n: usize, phi: f64) {
+    let (pos, radii, bx) = random_config::<D>(n, phi, 11);
+    let skin = 0.3;
+    let cutoff = VerletList::<D>::contact_cutoff(&radii, skin);
+    let sort = softjam_core::neighbour::cell_sort(&pos, &bx, cutoff);
+    assert_eq!(
+        sort.order,
+        softjam_core::neighbour::cell_order(&pos, &bx, cutoff)
+    );
+    let pos: Vec<Vector<D>> = sort.order.iter().map(|&o| pos[o as usize]).collect();
+    let radii: Vec<f64> = sort.order.iter().map(|&o| radii[o as usize]).collect();
+    let mut from_sort = VerletList::<D>::new(skin);
+    from_sort
+        .build_sorted(&pos, &radii, &bx, &sort)
+        .expect("box");
+    let plain = list(&pos, &radii, &bx, skin);
+    assert_eq!(from_sort.pair_firsts(), plain.pair_firsts());
+    assert_eq!(from_sort.pair_seconds(), plain.pair_seconds());
+    assert_eq!(from_sort.inverse_diameters(), plain.inverse_diameters());
+    assert_eq!(plain.inverse_diameters().len(), plain.half_pairs());
+    for (k, (&i, &j)) in plain
+        .pair_firsts()
+        .iter()
+        .zip(plain.pair_seconds())
+        .enumerate()
+    {
+        let want = 1.0 / (radii[i as usize] + radii[j as usize]);
+        assert_eq!(plain.inverse_diameters()[k].to_bits(), want.to_bits());
+    }
+    // A sort for another cutoff is not used: the list is still the plain one.
+    let other = softjam_core::neighbour::cell_sort(&pos, &bx, 1.5 * cutoff);
+    let mut ignored = VerletList::<D>::new(skin);
+    ignored
+        .build_sorted(&pos, &radii, &bx, &other)
+        .expect("box");
+    assert_eq!(ignored.pair_seconds(), plain.pair_seconds());
+    let mut by_fn = VerletList::<D>::new(skin);
+    let r = &radii;
+    by_fn
+        .build_with(&pos, &bx, cutoff, |i, j| (r[i] + r[j] + skin).powi(2))
+        .expect("box");
+    assert!(by_fn.inverse_diameters().is_empty());
+    assert_eq!(by_fn.pair_seconds(), plain.pair_seconds());
+    let forces = |l: &VerletList<D>| {
+        let mut f = vec![[0.0; D]; n];
+        let mut scratch = softjam_core::fields::PairScratch::default();
+        let sums = force_pass(&Harmonic, &pos, &radii, l, &bx, &mut f, &mut scratch);
+        (f, sums)
+    };
+    let (f_list, s_list) = forces(&from_sort);
+    let (f_fn, s_fn) = forces(&by_fn);
+    assert!(s_list.contacts > 0);
+    assert_eq!(s_list, s_fn);
+    assert!(f_list
+        .iter()
+        .flatten()
+        .zip(f_fn.iter().flatten())
+        .all(|(a, b)| a.to_bits() == b.to_bits()));
+}
+
+#[test]
+fn build_from_the_cell_sort_is_the_plain_build_2d() {
+    build_from_the_cell_sort_is_the_plain_build::<2>(20_000, 0.9);
+}
+
+#[test]
+fn build_from_the_cell_sort_is_the_plain_build_3d() {
+    build_from_the_cell_sort_is_the_plain_build::<3>(8_000, 0.7);
+}
+
 /// K·w as the force pass forms it (the power iteration of the stabilized integrator): the
 /// contact stiffness matrix K = Σ_contacts (2/D²)(e_i − e_j)(e_i − e_j)ᵀ ⊗ r̂r̂ᵀ applied to w,
 /// against the sum over every pair in contact by brute force; the same bits on 1 and 3

@@ -4,7 +4,7 @@ use rayon::prelude::*;
 use softjam_core::fields::{
     euler_move, force_pass, force_pass_and_move, ForceSums, Move, Moved, PairScratch, CHUNK,
 };
-use softjam_core::neighbour::cell_order;
+use softjam_core::neighbour::cell_sort;
 use softjam_core::neighbour::RadiusQuery;
 use softjam_core::rng::{normal_pair, Purpose};
 use softjam_core::{
@@ -292,19 +292,21 @@ impl<const D: usize> System<D> {
         // build's transient buffers take its place instead of adding to the peak.
         self.scratch.invalidate();
         let cutoff = VerletList::<D>::contact_cutoff(&self.radii, self.list.skin());
-        let order = cell_order(&self.pos, &self.bx, cutoff);
-        permute(&mut self.pos, &order);
-        permute(&mut self.img, &order);
-        permute(&mut self.radii, &order);
-        permute(&mut self.ids, &order);
-        permute(&mut self.forces, &order);
-        self.stages.permute(&order);
+        let sort = cell_sort(&self.pos, &self.bx, cutoff);
+        let order = &sort.order;
+        permute(&mut self.pos, order);
+        permute(&mut self.img, order);
+        permute(&mut self.radii, order);
+        permute(&mut self.ids, order);
+        permute(&mut self.forces, order);
+        self.stages.permute(order);
         if let Some(d) = self.dpd.as_mut() {
             if d.other.len() == order.len() {
-                permute(&mut d.other, &order);
+                permute(&mut d.other, order);
             }
         }
-        self.list.build(&self.pos, &self.radii, &self.bx)?;
+        self.list
+            .build_sorted(&self.pos, &self.radii, &self.bx, &sort)?;
         Ok(())
     }
 

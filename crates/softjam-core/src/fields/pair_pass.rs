@@ -56,14 +56,25 @@ pub(super) fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool
         probe.is_none_or(|w| w.len() == n),
         "one probe entry per particle"
     );
+    // A list built from the radii carries the pairs' 1/D_ij (the radii a pass is given are
+    // the ones its list was built with: the list's cutoffs come from them too).
+    let from_list = list.inverse_diameters().len() == list.half_pairs();
     if scratch.derived_from != Some(list.generation()) {
-        fill_inverse_diameters(radii, list, &mut scratch.inv_d);
+        if from_list {
+            scratch.inv_d = Vec::new();
+        } else {
+            fill_inverse_diameters(radii, list, &mut scratch.inv_d);
+        }
         image_masks(list, bx, scratch);
         scratch.derived_from = Some(list.generation());
     }
     let tiles = list.tiles();
     let (firsts, seconds) = (list.pair_firsts(), list.pair_seconds());
-    let inv_d = &scratch.inv_d;
+    let inv_d = if from_list {
+        list.inverse_diameters()
+    } else {
+        &scratch.inv_d
+    };
     let (acc, image, image_at) = (&scratch.acc[..n], &scratch.image, &scratch.image_at);
     let (stiff, kw) = (&scratch.stiff, &scratch.probe);
     let tile = |t: usize| -> (f64, u64) {

@@ -1,7 +1,7 @@
 //! Building the Verlet list: per chunk of particles (in cell order) the close candidates of
 //! the forward cells, then the rows, the tiles and the build positions.
 
-use super::{Grid, NeighbourError, VerletList, CHUNK, GENERATIONS};
+use super::{CellSort, Grid, NeighbourError, VerletList, CHUNK, GENERATIONS};
 use crate::tiles::Tiles;
 use crate::{PeriodicBox, Vector};
 use rayon::prelude::*;
@@ -17,7 +17,24 @@ impl<const D: usize> VerletList<D> {
     ) -> Result<(), NeighbourError> {
         let skin = self.skin;
         let cutoff = Self::contact_cutoff(radii, skin);
-        self.build_cut(pos, bx, cutoff, &RadiiCut { radii, skin })
+        self.build_cut(pos, bx, cutoff, &RadiiCut { radii, skin }, None)
+    }
+
+    /// [`Self::build`] for particles that `sort` has just put in cell order (`pos` and `radii`
+    /// permuted by `sort.order`): the cells and where they begin are taken from the sort
+    /// instead of being worked out again. A sort for another cutoff or another number of
+    /// particles is ignored (the list is then built as by [`Self::build`]).
+    pub fn build_sorted(
+        &mut self,
+        pos: &[Vector<D>],
+        radii: &[f64],
+        bx: &PeriodicBox<D>,
+        sort: &CellSort,
+    ) -> Result<(), NeighbourError> {
+        let skin = self.skin;
+        let cutoff = Self::contact_cutoff(radii, skin);
+        let sort = (sort.r_cut == cutoff && sort.keys.len() == pos.len()).then_some(sort);
+        self.build_cut(pos, bx, cutoff, &RadiiCut { radii, skin }, sort)
     }
 
     /// Builds the list of pairs with r² < `cut2(i, j)`, where no pair cutoff exceeds `cutoff`.
@@ -31,7 +48,7 @@ impl<const D: usize> VerletList<D> {
     where
         F: Fn(usize, usize) -> f64 + Sync,
     {
-        self.build_cut(pos, bx, cutoff, &FnCut(cut2))
+        self.build_cut(pos, bx, cutoff, &FnCut(cut2), None)
     }
 
     fn build_cut<C: PairCut>(
@@ -40,9 +57,13 @@ impl<const D: usize> VerletList<D> {
         bx: &PeriodicBox<D>,
         cutoff: f64,
         cut: &C,
+        sort: Option<&CellSort>,
     ) -> Result<(), NeighbourError> {
         let cut2 = |i: usize, j: usize| cut.cut2(i, j);
         Self::check_box(bx, cutoff)?;
+        // The old build's 1/D_ij go first, so the build's transient buffers take their place
+        // instead of adding to the peak (the force pass's other caches went before the sort).
+        self.inv_diameters = Vec::new();
         let n = pos.len();
         assert!(n < u32::MAX as usize, "fewer than 2^32 particles");
         let grid = Grid::new(bx, cutoff);
@@ -68,14 +89,30 @@ impl<const D: usize> VerletList<D> {
                 .collect();
             (rows, Tiles::single(n))
         } else {
-            let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
+            let mut own_keys = Vec::new();
+            let mut own_start = Vec::new();
+            let mut items = Vec::new();
             // In cell order already (the simulator re-sorts at every build): the items of a
             // cell are the particles start..end themselves, and no sort is needed.
-            let sorted = keys.par_windows(2).all(|w| w[0] <= w[1]);
-            let (cell_start, items) = if sorted {
-                (grid.cell_starts(&keys), Vec::new())
-            } else {
-                grid.counting_sort(&keys)
+            let sorted = match sort {
+                Some(s) => {
+                    debug_assert!(pos.iter().zip(&s.keys).all(|(x, &k)| grid.cell_of(x) == k));
+                    true
+                }
+                None => {
+                    own_keys = pos.par_iter().map(|x| grid.cell_of(x)).collect();
+                    let sorted = own_keys.par_windows(2).all(|w| w[0] <= w[1]);
+                    (own_start, items) = if sorted {
+                        (grid.cell_starts(&own_keys), Vec::new())
+                    } else {
+                        grid.counting_sort(&own_keys)
+                    };
+                    sorted
+                }
+            };
+            let (keys, cell_start): (&[u32], &[u32]) = match sort {
+                Some(s) => (&s.keys, &s.cell_start),
+                None => (&own_keys, &own_start),
             };
             // Where each particle sits in its cell's item list: pairs inside a cell go to the
             // earlier item, pairs with a forward cell to the particle of this cell.
@@ -88,11 +125,11 @@ impl<const D: usize> VerletList<D> {
             }
             // Tiles need the holders in cell order; otherwise one tile, worked through serially.
             let tiles = if sorted {
-                Tiles::for_cells::<D>(grid.nc, &cell_start)
+                Tiles::for_cells::<D>(grid.nc, cell_start)
             } else {
                 Tiles::single(n)
             };
-            let (items, slot, cell_start, keys) = (&items, &slot, &cell_start, &keys);
+            let (items, slot) = (&items, &slot);
             let rows = (0..chunks)
                 .into_par_iter()
                 .map(|c| {
@@ -206,23 +243,38 @@ impl<const D: usize> VerletList<D> {
             }
         }
         let total = acc as usize;
+        let radii = cut.radii();
         crate::fill_exact(&mut self.half, total, 0);
         crate::fill_exact(&mut self.half_first, total, 0);
-        // Each chunk's rows copied into its own part of the flat arrays, in parallel.
-        let half_parts = crate::split_lengths(&mut self.half, rows.iter().map(|r| r.1.len()));
-        let first_parts =
-            crate::split_lengths(&mut self.half_first, rows.iter().map(|r| r.1.len()));
+        crate::fill_exact(&mut self.inv_diameters, radii.map_or(0, |_| total), 0.0);
+        // Each chunk's rows copied into its own part of the flat arrays, in parallel, with
+        // the pairs' 1/D_ij while the rows are in cache.
+        let lengths = || rows.iter().map(|r| r.1.len());
+        let half_parts = crate::split_lengths(&mut self.half, lengths());
+        let first_parts = crate::split_lengths(&mut self.half_first, lengths());
+        let inv_parts = match radii {
+            Some(_) => crate::split_lengths(&mut self.inv_diameters, lengths()),
+            None => rows.iter().map(|_| &mut [][..]).collect(),
+        };
         let hstart = &self.hstart;
         half_parts
             .into_par_iter()
             .zip(first_parts)
+            .zip(inv_parts)
             .zip(&rows)
             .enumerate()
-            .for_each(|(c, ((hp, fp), (counts, list)))| {
+            .for_each(|(c, (((hp, fp), ip), (counts, list)))| {
                 hp.copy_from_slice(list);
                 let mut k = 0;
                 for (i, &len) in (c * CHUNK..).zip(counts) {
-                    fp[k..k + len as usize].fill(i as u32);
+                    let row = k..k + len as usize;
+                    fp[row.clone()].fill(i as u32);
+                    if let Some(radii) = radii {
+                        let ri = radii[i];
+                        for (x, &j) in ip[row.clone()].iter_mut().zip(&list[row]) {
+                            *x = 1.0 / (ri + radii[j as usize]);
+                        }
+                    }
                     k += len as usize;
                 }
                 debug_assert_eq!(
@@ -249,6 +301,11 @@ type ChunkRows = (Vec<u32>, Vec<u32>);
 trait PairCut: Sync {
     fn cut2(&self, i: usize, j: usize) -> f64;
 
+    /// The radii the cutoffs come from, if they do.
+    fn radii(&self) -> Option<&[f64]> {
+        None
+    }
+
     /// cut2(i, j) for the j of a run, in order.
     fn cut2_run(&self, i: usize, run: std::ops::Range<usize>) -> impl Iterator<Item = f64> + '_ {
         run.map(move |j| self.cut2(i, j))
@@ -266,6 +323,10 @@ impl PairCut for RadiiCut<'_> {
     fn cut2(&self, i: usize, j: usize) -> f64 {
         let c = self.radii[i] + self.radii[j] + self.skin;
         c * c
+    }
+
+    fn radii(&self) -> Option<&[f64]> {
+        Some(self.radii)
     }
 
     /// The radii of the run read in step with the positions, R_i once.

@@ -2,21 +2,59 @@
 
 use crate::{PeriodicBox, Vector};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
 
 /// Stable permutation that sorts particles by the cell they sit in (new index → old index).
 /// Nearby particles then sit nearby in memory, which is what makes the force loop cache-friendly.
 pub fn cell_order<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut: f64) -> Vec<u32> {
+    cell_sort(pos, bx, r_cut).order
+}
+
+/// [`cell_order`] with what a list build of the re-sorted particles would otherwise work out
+/// again: their cells, and where each cell begins ([`super::VerletList::build_sorted`]).
+#[derive(Clone, Debug)]
+pub struct CellSort {
+    /// New index → old index.
+    pub order: Vec<u32>,
+    /// The cell of each particle in the new order (ascending).
+    pub(super) keys: Vec<u32>,
+    /// Where each cell's particles begin in the new order, one entry past the last cell.
+    pub(super) cell_start: Vec<u32>,
+    /// The cutoff the cells were sized for.
+    pub(super) r_cut: f64,
+}
+
+/// The cell order of `pos` for cells of side ≥ `r_cut` (see [`CellSort`]).
+pub fn cell_sort<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut: f64) -> CellSort {
     let grid = Grid::new(bx, r_cut);
     let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
-    stable_order(&keys, grid.cells())
+    let (items, cell_start) = scatter_by_key(&keys, grid.cells());
+    let (order, sorted) = items
+        .into_par_iter()
+        .map(|a| {
+            let o = a.into_inner();
+            (o, keys[o as usize])
+        })
+        .unzip();
+    CellSort {
+        order,
+        keys: sorted,
+        cell_start,
+        r_cut,
+    }
 }
 
 /// The indices 0..n stably sorted by key (each below `cells`): a counting sort in parallel.
-/// Each piece of the keys counts its cells; a cell's items then start after those of the
-/// earlier cells and of the same cell in earlier pieces, so every piece scatters its own
-/// indices, and the order is the same for any number of pieces.
 pub(super) fn stable_order(keys: &[u32], cells: usize) -> Vec<u32> {
-    use std::sync::atomic::{AtomicU32, Ordering::Relaxed};
+    let (items, _) = scatter_by_key(keys, cells);
+    items.into_par_iter().map(AtomicU32::into_inner).collect()
+}
+
+/// The counting sort of [`stable_order`] up to its result in atomics, with where each key's
+/// items begin (one entry past the last). Each piece of the keys counts its cells; a cell's
+/// items then start after those of the earlier cells and of the same cell in earlier pieces,
+/// so every piece scatters its own indices, and the order is the same for any number of pieces.
+fn scatter_by_key(keys: &[u32], cells: usize) -> (Vec<AtomicU32>, Vec<u32>) {
     let n = keys.len();
     let pieces = rayon::current_num_threads().clamp(1, n.div_ceil(8192).max(1));
     let len = n.div_ceil(pieces).max(1);
@@ -30,14 +68,17 @@ pub(super) fn stable_order(keys: &[u32], cells: usize) -> Vec<u32> {
             count
         })
         .collect();
+    let mut cell_start = Vec::with_capacity(cells + 1);
     let mut at = 0u32;
     for cell in 0..cells {
+        cell_start.push(at);
         for s in starts.iter_mut() {
             let c = s[cell];
             s[cell] = at;
             at += c;
         }
     }
+    cell_start.push(at);
     // Pieces write to interleaved places: relaxed atomic stores (plain stores on x86-64).
     let items: Vec<AtomicU32> = (0..n).map(|_| AtomicU32::new(0)).collect();
     keys.par_chunks(len)
@@ -50,7 +91,7 @@ pub(super) fn stable_order(keys: &[u32], cells: usize) -> Vec<u32> {
                 *slot += 1;
             }
         });
-    items.into_par_iter().map(AtomicU32::into_inner).collect()
+    (items, cell_start)
 }
 
 /// Where each key's items begin once sorted by key (each below `keys_below`), one entry past
@@ -80,7 +121,7 @@ pub(super) struct Grid<const D: usize> {
 
 impl<const D: usize> Grid<D> {
     pub(super) fn new(bx: &PeriodicBox<D>, r_cut: f64) -> Self {
-        let nc = ((bx.side() / r_cut).floor() as usize).max(1);
+        let nc = ((bx.side() / r_cut).floor() as usize).clamp(1, i32::MAX as usize);
         let forward: Vec<[isize; D]> = (0..3usize.pow(D as u32))
             .map(|s| {
                 let mut o = [0isize; D];
@@ -116,8 +157,12 @@ impl<const D: usize> Grid<D> {
 
     pub(super) fn coords(&self, x: &Vector<D>) -> [usize; D] {
         let mut c = [0; D];
+        // Through i32: Rust's saturating cast from f64 to usize takes about twice the
+        // instructions (x86-64 has no unsigned conversion), and this runs several times per
+        // particle and build. Positions lie in [0, L) and nc < 2^31 (Grid::new).
+        let top = self.nc as i32 - 1;
         for k in 0..D {
-            c[k] = ((x[k] * self.inv_width) as usize).min(self.nc - 1);
+            c[k] = ((x[k] * self.inv_width) as i32).clamp(0, top) as usize;
         }
         c
     }

@@ -25,7 +25,7 @@ mod build;
 mod grid;
 mod query;
 
-pub use grid::cell_order;
+pub use grid::{cell_order, cell_sort, CellSort};
 use grid::{key_starts, stable_order, Grid};
 pub use query::{brute_force, RadiusQuery};
 
@@ -39,6 +39,10 @@ pub struct VerletList<const D: usize> {
     hstart: Vec<u32>,
     half: Vec<u32>,
     half_first: Vec<u32>,
+    /// 1/(R_i + R_j) of every pair in pair-id order, worked out while the rows are copied
+    /// (the force pass's 1/D_ij) when the list is built from radii; empty after
+    /// [`Self::build_with`].
+    inv_diameters: Vec<f64>,
     /// The holders in tiles and phases for the force pass.
     tiles: Tiles,
     /// For [`Self::neighbours`] (the analyses): per particle the holders of the pairs it is
@@ -160,6 +164,13 @@ impl<const D: usize> VerletList<D> {
         &self.half
     }
 
+    /// 1/(R_i + R_j) of every half-list pair, in pair-id order, for the radii the list was
+    /// built with; empty when it was built with a cutoff function ([`Self::build_with`]).
+    #[inline(always)]
+    pub fn inverse_diameters(&self) -> &[f64] {
+        &self.inv_diameters
+    }
+
     /// The neighbours whose pair i holds; pair ids are `half_offset(i)` onwards.
     #[inline(always)]
     pub fn half_neighbours(&self, i: usize) -> &[u32] {
@@ -179,6 +190,7 @@ impl<const D: usize> VerletList<D> {
             .get()
             .map_or(0, |c| c.start.capacity() + c.holders.capacity());
         4 * (self.hstart.capacity() + self.half.capacity() + self.half_first.capacity() + inc)
+            + 8 * self.inv_diameters.capacity()
             + self.tiles.bytes()
             + self.x_build.capacity() * 8 * D
     }

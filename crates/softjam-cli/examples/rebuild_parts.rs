@@ -1,0 +1,104 @@
+//! Wall time and minor page faults of a list rebuild and of the force pass after it, against
+//! a plain force pass, on the peer protocol's state after 100 steps:
+//! `cargo run --release --example rebuild_parts -- N THREADS ROUNDS`.
+use rayon::prelude::*;
+use softjam_core::neighbour::cell_sort;
+use softjam_core::{box_length, species_radii, PeriodicBox, VerletList};
+use softjam_sim::init::uniform_positions;
+use softjam_sim::System;
+use std::time::Instant;
+
+/// Minor page faults of this process so far (/proc/self/stat, field 10).
+fn minflt() -> u64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let rest = s.rsplit(')').next().unwrap_or("");
+    rest.split_whitespace()
+        .nth(7)
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
+}
+
+/// As the simulator permutes its arrays: a new one gathered, the old one dropped.
+fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
+    let out: Vec<T> = order.par_iter().map(|&o| v[o as usize]).collect();
+    *v = out;
+}
+
+fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+    let arg = |k: usize, d: usize| std::env::args().nth(k).map_or(Ok(d), |s| s.parse());
+    let (n, threads, rounds) = (arg(1, 16384)?, arg(2, 2)?, arg(3, 200)?);
+    let radii = species_radii(n);
+    let l = box_length(2, &radii, 0.9);
+    let pos = uniform_positions::<2>(n, l, 0);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    pool.install(|| -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+        let mut sys = System::new(PeriodicBox::<2>::new(l), &pos, &radii, 0.3)?;
+        for _ in 0..100 {
+            sys.forces_and_advance(0.05)?;
+        }
+        let mut t = [Vec::new(), Vec::new(), Vec::new()];
+        let mut faults = [0u64; 3];
+        for _ in 0..rounds {
+            for (k, tk) in t.iter_mut().enumerate() {
+                let f0 = minflt();
+                let s = Instant::now();
+                if k == 0 {
+                    sys.rebuild()?;
+                } else {
+                    sys.compute_forces();
+                }
+                tk.push(s.elapsed().as_secs_f64() * 1e6);
+                faults[k] += minflt() - f0;
+            }
+        }
+        let med = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        println!("rebuilds in all: {}", sys.rebuilds());
+        // The rebuild's pieces, on copies of the state (already in cell order, which changes
+        // none of the work).
+        let (pos, radii, bx) = (sys.positions().to_vec(), sys.radii().to_vec(), *sys.box_());
+        let cutoff = VerletList::<2>::contact_cutoff(&radii, 0.3);
+        let mut list = VerletList::<2>::new(0.3);
+        let mut p = [Vec::new(), Vec::new(), Vec::new()];
+        let (mut a, mut b, mut c, mut d) = (pos.clone(), pos.clone(), radii.clone(), radii.clone());
+        let mut e: Vec<u32> = (0..n as u32).collect();
+        for _ in 0..rounds {
+            let s = Instant::now();
+            let sort = cell_sort(&pos, &bx, cutoff);
+            p[0].push(s.elapsed().as_secs_f64() * 1e6);
+            let s = Instant::now();
+            permute(&mut a, &sort.order);
+            permute(&mut b, &sort.order);
+            permute(&mut c, &sort.order);
+            permute(&mut d, &sort.order);
+            permute(&mut e, &sort.order);
+            p[1].push(s.elapsed().as_secs_f64() * 1e6);
+            let s = Instant::now();
+            list.build_sorted(&pos, &radii, &bx, &sort)?;
+            p[2].push(s.elapsed().as_secs_f64() * 1e6);
+        }
+        for (name, v) in ["cell sort", "five gathers", "list build"]
+            .iter()
+            .zip(p.iter_mut())
+        {
+            v.sort_by(f64::total_cmp);
+            println!(
+                "n {n} T {threads}: {name:<20} median {:8.1} us",
+                v[v.len() / 2]
+            );
+        }
+        let names = ["rebuild", "force pass after it", "plain force pass"];
+        for (k, name) in names.iter().enumerate() {
+            println!(
+                "n {n} T {threads}: {name:<20} median {:8.1} us, {:6.1} minor faults each",
+                med(&mut t[k]),
+                faults[k] as f64 / rounds as f64
+            );
+        }
+        Ok(())
+    })
+}
