@@ -1,11 +1,12 @@
 //! Wall time and minor page faults of a list rebuild and of the force pass after it, against
 //! a plain force pass, on the peer protocol's state after 100 steps:
 //! `cargo run --release --example rebuild_parts -- N THREADS ROUNDS`.
+mod common;
+
+use common::{after_warm_up, arg};
 use rayon::prelude::*;
 use softjam_core::neighbour::cell_sort;
-use softjam_core::{box_length, species_radii, PeriodicBox, VerletList};
-use softjam_sim::init::uniform_positions;
-use softjam_sim::System;
+use softjam_core::VerletList;
 use std::time::Instant;
 
 /// Minor page faults of this process so far (/proc/self/stat, field 10).
@@ -24,20 +25,9 @@ fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {
     *v = out;
 }
 
-fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-    let arg = |k: usize, d: usize| std::env::args().nth(k).map_or(Ok(d), |s| s.parse());
+fn main() -> Result<(), common::Error> {
     let (n, threads, rounds) = (arg(1, 16384)?, arg(2, 2)?, arg(3, 200)?);
-    let radii = species_radii(n);
-    let l = box_length(2, &radii, 0.9);
-    let pos = uniform_positions::<2>(n, l, 0);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()?;
-    pool.install(|| -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
-        let mut sys = System::new(PeriodicBox::<2>::new(l), &pos, &radii, 0.3)?;
-        for _ in 0..100 {
-            sys.forces_and_advance(0.05)?;
-        }
+    after_warm_up(n, threads, |mut sys| {
         let mut t = [Vec::new(), Vec::new(), Vec::new()];
         let mut faults = [0u64; 3];
         for _ in 0..rounds {

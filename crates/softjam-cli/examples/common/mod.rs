@@ -1,0 +1,33 @@
+//! What the kernel examples share: their arguments and the peer protocol's state.
+use softjam_core::{box_length, species_radii, PeriodicBox};
+use softjam_sim::init::uniform_positions;
+use softjam_sim::System;
+
+pub type Error = Box<dyn std::error::Error + Send + Sync>;
+
+/// Argument `k` as a number, `default` when it is not given.
+pub fn arg(k: usize, default: usize) -> Result<usize, Error> {
+    Ok(std::env::args().nth(k).map_or(Ok(default), |s| s.parse())?)
+}
+
+/// N disks at φ = 0.9 from the uniform start after the peer protocol's 100 warm-up steps
+/// (Δt = 0.05, skin 0.3), on a pool of `threads`, handed to `f` on that pool.
+pub fn after_warm_up<T: Send>(
+    n: usize,
+    threads: usize,
+    f: impl FnOnce(System<2>) -> Result<T, Error> + Send,
+) -> Result<T, Error> {
+    let radii = species_radii(n);
+    let l = box_length(2, &radii, 0.9);
+    let pos = uniform_positions::<2>(n, l, 0);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()?;
+    pool.install(|| {
+        let mut sys = System::new(PeriodicBox::<2>::new(l), &pos, &radii, 0.3)?;
+        for _ in 0..100 {
+            sys.forces_and_advance(0.05)?;
+        }
+        f(sys)
+    })
+}
