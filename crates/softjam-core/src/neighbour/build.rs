@@ -33,7 +33,8 @@ impl<const D: usize> VerletList<D> {
     ) -> Result<(), NeighbourError> {
         let skin = self.skin;
         let cutoff = Self::contact_cutoff(radii, skin);
-        let sort = (sort.r_cut == cutoff && sort.keys.len() == pos.len()).then_some(sort);
+        let fits = sort.r_cut == cutoff && sort.cell_start.last() == Some(&(pos.len() as u32));
+        let sort = fits.then_some(sort);
         self.build_cut(pos, bx, cutoff, &RadiiCut { radii, skin }, sort)
     }
 
@@ -96,7 +97,7 @@ impl<const D: usize> VerletList<D> {
             // cell are the particles start..end themselves, and no sort is needed.
             let sorted = match sort {
                 Some(s) => {
-                    debug_assert!(pos.iter().zip(&s.keys).all(|(x, &k)| grid.cell_of(x) == k));
+                    debug_assert_eq!(s.cell_start.len(), grid.cells() + 1);
                     true
                 }
                 None => {
@@ -111,7 +112,7 @@ impl<const D: usize> VerletList<D> {
                 }
             };
             let (keys, cell_start): (&[u32], &[u32]) = match sort {
-                Some(s) => (&s.keys, &s.cell_start),
+                Some(s) => (&[], &s.cell_start),
                 None => (&own_keys, &own_start),
             };
             // Where each particle sits in its cell's item list: pairs inside a cell go to the
@@ -142,8 +143,18 @@ impl<const D: usize> VerletList<D> {
                     let mut fwd: Vec<(std::ops::Range<usize>, bool)> = Vec::with_capacity(13);
                     let mut fwd_cell = usize::MAX;
                     let mut fwd_total = 0;
+                    let mut walk = cell_start.partition_point(|&s| s as usize <= c * CHUNK) - 1;
                     for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                        let cell = keys[i] as usize;
+                        // In cell order a particle's cell is the last one starting at or
+                        // before it: walked to from the chunk's first, no key per particle.
+                        let cell = if sorted {
+                            while cell_start[walk + 1] as usize <= i {
+                                walk += 1;
+                            }
+                            walk
+                        } else {
+                            keys[i] as usize
+                        };
                         let me = if sorted { i } else { slot[i] as usize };
                         // The candidates as runs of item positions, in stencil order; cells
                         // that follow each other in memory (the next cell in x, a row of three)

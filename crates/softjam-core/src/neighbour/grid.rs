@@ -11,13 +11,11 @@ pub fn cell_order<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut:
 }
 
 /// [`cell_order`] with what a list build of the re-sorted particles would otherwise work out
-/// again: their cells, and where each cell begins ([`super::VerletList::build_sorted`]).
+/// again: where each cell begins ([`super::VerletList::build_sorted`]).
 #[derive(Clone, Debug)]
 pub struct CellSort {
     /// New index → old index.
     pub order: Vec<u32>,
-    /// The cell of each particle in the new order (ascending).
-    pub(super) keys: Vec<u32>,
     /// Where each cell's particles begin in the new order, one entry past the last cell.
     pub(super) cell_start: Vec<u32>,
     /// The cutoff the cells were sized for.
@@ -29,16 +27,8 @@ pub fn cell_sort<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut: 
     let grid = Grid::new(bx, r_cut);
     let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
     let (items, cell_start) = scatter_by_key(&keys, grid.cells());
-    let (order, sorted) = items
-        .into_par_iter()
-        .map(|a| {
-            let o = a.into_inner();
-            (o, keys[o as usize])
-        })
-        .unzip();
     CellSort {
-        order,
-        keys: sorted,
+        order: items.into_par_iter().map(AtomicU32::into_inner).collect(),
         cell_start,
         r_cut,
     }
