@@ -21,9 +21,9 @@ impl<const D: usize> VerletList<D> {
     }
 
     /// [`Self::build`] for particles that `sort` has just put in cell order (`pos` and `radii`
-    /// permuted by `sort.order`): the cells and where they begin are taken from the sort
-    /// instead of being worked out again. A sort for another cutoff or another number of
-    /// particles is ignored (the list is then built as by [`Self::build`]).
+    /// permuted by `sort.order`): where each cell begins is taken from the sort instead of
+    /// each particle's cell being worked out again. A sort for another cutoff or another
+    /// number of particles is ignored (the list is then built as by [`Self::build`]).
     pub fn build_sorted(
         &mut self,
         pos: &[Vector<D>],
@@ -151,6 +151,7 @@ impl<const D: usize> VerletList<D> {
                             while cell_start[walk + 1] as usize <= i {
                                 walk += 1;
                             }
+                            debug_assert_eq!(grid.cell_of(&pos[i]) as usize, walk);
                             walk
                         } else {
                             keys[i] as usize
