@@ -90,31 +90,24 @@ impl<const D: usize> VerletList<D> {
                 .collect();
             (rows, Tiles::single(n))
         } else {
-            let mut own_keys = Vec::new();
-            let mut own_start = Vec::new();
-            let mut items = Vec::new();
-            // In cell order already (the simulator re-sorts at every build): the items of a
-            // cell are the particles start..end themselves, and no sort is needed.
-            let sorted = match sort {
-                Some(s) => {
-                    debug_assert_eq!(s.cell_start.len(), grid.cells() + 1);
-                    true
-                }
+            // In cell order already (the simulator re-sorts at every build and hands over its
+            // sort): the items of a cell are the particles start..end themselves, and no sort
+            // is needed.
+            let (keys, own_start, items, sorted) = match sort {
+                Some(_) => (Vec::new(), Vec::new(), Vec::new(), true),
                 None => {
-                    own_keys = pos.par_iter().map(|x| grid.cell_of(x)).collect();
-                    let sorted = own_keys.par_windows(2).all(|w| w[0] <= w[1]);
-                    (own_start, items) = if sorted {
-                        (grid.cell_starts(&own_keys), Vec::new())
+                    let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
+                    if keys.par_windows(2).all(|w| w[0] <= w[1]) {
+                        let start = grid.cell_starts(&keys);
+                        (keys, start, Vec::new(), true)
                     } else {
-                        grid.counting_sort(&own_keys)
-                    };
-                    sorted
+                        let (start, items) = grid.counting_sort(&keys);
+                        (keys, start, items, false)
+                    }
                 }
             };
-            let (keys, cell_start): (&[u32], &[u32]) = match sort {
-                Some(s) => (&[], &s.cell_start),
-                None => (&own_keys, &own_start),
-            };
+            let cell_start: &[u32] = sort.map_or(&own_start, |s| &s.cell_start);
+            debug_assert_eq!(cell_start.len(), grid.cells() + 1);
             // Where each particle sits in its cell's item list: pairs inside a cell go to the
             // earlier item, pairs with a forward cell to the particle of this cell.
             let mut slot = Vec::new();

@@ -26,25 +26,20 @@ pub struct CellSort {
 pub fn cell_sort<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut: f64) -> CellSort {
     let grid = Grid::new(bx, r_cut);
     let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
-    let (items, cell_start) = scatter_by_key(&keys, grid.cells());
+    let (order, cell_start) = stable_order(&keys, grid.cells());
     CellSort {
-        order: items.into_par_iter().map(AtomicU32::into_inner).collect(),
+        order,
         cell_start,
         r_cut,
     }
 }
 
-/// The indices 0..n stably sorted by key (each below `cells`): a counting sort in parallel.
-pub(super) fn stable_order(keys: &[u32], cells: usize) -> Vec<u32> {
-    let (items, _) = scatter_by_key(keys, cells);
-    items.into_par_iter().map(AtomicU32::into_inner).collect()
-}
-
-/// The counting sort of [`stable_order`] up to its result in atomics, with where each key's
-/// items begin (one entry past the last). Each piece of the keys counts its cells; a cell's
-/// items then start after those of the earlier cells and of the same cell in earlier pieces,
-/// so every piece scatters its own indices, and the order is the same for any number of pieces.
-fn scatter_by_key(keys: &[u32], cells: usize) -> (Vec<AtomicU32>, Vec<u32>) {
+/// The indices 0..n stably sorted by key (each below `cells`), a counting sort in parallel,
+/// with where each key's items begin (one entry past the last). Each piece of the keys counts
+/// its cells; a cell's items then start after those of the earlier cells and of the same cell
+/// in earlier pieces, so every piece scatters its own indices, and the order is the same for
+/// any number of pieces.
+pub(super) fn stable_order(keys: &[u32], cells: usize) -> (Vec<u32>, Vec<u32>) {
     let n = keys.len();
     let pieces = rayon::current_num_threads().clamp(1, n.div_ceil(8192).max(1));
     let len = n.div_ceil(pieces).max(1);
@@ -81,11 +76,12 @@ fn scatter_by_key(keys: &[u32], cells: usize) -> (Vec<AtomicU32>, Vec<u32>) {
                 *slot += 1;
             }
         });
-    (items, cell_start)
+    let order = items.into_par_iter().map(AtomicU32::into_inner).collect();
+    (order, cell_start)
 }
 
 /// Where each key's items begin once sorted by key (each below `keys_below`), one entry past
-/// the last: the offsets that go with [`stable_order`].
+/// the last: the offsets [`stable_order`] returns, for keys that are already sorted.
 pub(super) fn key_starts(keys: &[u32], keys_below: usize) -> Vec<u32> {
     let mut start = vec![0u32; keys_below + 1];
     for &k in keys {
@@ -176,7 +172,8 @@ impl<const D: usize> Grid<D> {
 
     /// Returns (start offsets per cell, particle indices grouped by cell in index order).
     pub(super) fn counting_sort(&self, keys: &[u32]) -> (Vec<u32>, Vec<u32>) {
-        (self.cell_starts(keys), stable_order(keys, self.cells()))
+        let (items, cell_start) = stable_order(keys, self.cells());
+        (cell_start, items)
     }
 
     /// Whether the forward cells of c are reached without crossing the box edge (then they

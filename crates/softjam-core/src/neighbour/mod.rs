@@ -26,7 +26,7 @@ mod grid;
 mod query;
 
 pub use grid::{cell_order, cell_sort, CellSort};
-use grid::{key_starts, stable_order, Grid};
+use grid::{stable_order, Grid};
 pub use query::{brute_force, RadiusQuery};
 
 /// A Verlet list in compressed rows, each unordered pair once: each pair under one of its
@@ -136,10 +136,10 @@ impl<const D: usize> VerletList<D> {
         self.incoming.get_or_init(|| {
             // The pair ids sorted by their second particle, stably: each particle's incoming
             // pairs in pair-id order.
-            let n = self.len();
+            let (order, start) = stable_order(&self.half, self.len());
             Incoming {
-                start: key_starts(&self.half, n),
-                holders: stable_order(&self.half, n)
+                start,
+                holders: order
                     .into_par_iter()
                     .map(|p| self.half_first[p as usize])
                     .collect(),
