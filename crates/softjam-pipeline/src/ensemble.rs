@@ -6,6 +6,7 @@
 //! rerun writes the same bytes.
 
 use crate::figure::FigureError;
+pub use crate::plan::group_of;
 use crate::plan::{Plan, RunItem};
 use polars::prelude::*;
 use std::path::{Path, PathBuf};
@@ -29,19 +30,6 @@ fn write_df(df: &mut DataFrame, path: &Path) -> Result<(), FigureError> {
         .finish(df)
         .map_err(|e| fail(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| fail(path, e))
-}
-
-/// The run label without its `seed=…` part: the runs of one group differ only in the seed.
-pub fn group_of(label: &str) -> String {
-    let parts: Vec<&str> = label
-        .split(',')
-        .filter(|p| !p.starts_with("seed="))
-        .collect();
-    if parts.is_empty() {
-        "all".to_string()
-    } else {
-        parts.join(",")
-    }
 }
 
 /// The variant label of a run (`variant=<label>` in its run label), or "".

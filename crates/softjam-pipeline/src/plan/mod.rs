@@ -465,10 +465,7 @@ impl Pipeline {
             });
         }
         if let Some(r) = &self.ensemble.reference {
-            let groups: Vec<String> = runs
-                .iter()
-                .map(|x| crate::ensemble::group_of(&x.label))
-                .collect();
+            let groups: Vec<String> = runs.iter().map(|x| group_of(&x.label)).collect();
             if !groups.contains(r) {
                 return Err(invalid(
                     "ensemble.reference",
@@ -520,6 +517,19 @@ impl Plan {
             .iter()
             .map(|r| (r.key.clone(), r.label.clone()))
             .collect()
+    }
+}
+
+/// The run label without its `seed=…` part: the runs of one group differ only in the seed.
+pub fn group_of(label: &str) -> String {
+    let parts: Vec<&str> = label
+        .split(',')
+        .filter(|p| !p.starts_with("seed="))
+        .collect();
+    if parts.is_empty() {
+        "all".to_string()
+    } else {
+        parts.join(",")
     }
 }
 
