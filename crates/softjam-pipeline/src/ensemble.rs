@@ -6,8 +6,7 @@
 //! rerun writes the same bytes.
 
 use crate::figure::FigureError;
-pub use crate::plan::group_of;
-use crate::plan::{Plan, RunItem};
+use crate::plan::{group_of, Plan, RunItem};
 use polars::prelude::*;
 use std::path::{Path, PathBuf};
 

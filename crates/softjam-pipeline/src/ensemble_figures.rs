@@ -2,9 +2,9 @@
 //! seeds on a common logarithmic time grid (each run interpolated linearly in log–log), so
 //! that integrators or parameters can be compared by eye beyond one trajectory's noise.
 
-use crate::ensemble::group_of;
 use crate::figure::chart::{lines, Axes};
 use crate::figure::{columns, save, FigureError, Series2};
+use crate::plan::group_of;
 use std::path::{Path, PathBuf};
 
 const ONE: (u32, u32) = (720, 540);
