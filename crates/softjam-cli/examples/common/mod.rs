@@ -10,21 +10,23 @@ pub fn arg(k: usize, default: usize) -> Result<usize, Error> {
     Ok(std::env::args().nth(k).map_or(Ok(default), |s| s.parse())?)
 }
 
-/// N disks at φ = 0.9 from the uniform start after the peer protocol's 100 warm-up steps
-/// (Δt = 0.05, skin 0.3), on a pool of `threads`, handed to `f` on that pool.
-pub fn after_warm_up<T: Send>(
+/// N particles in d = D at packing fraction φ (the protocol's cases: φ = 0.9 in d = 2, 0.7 in
+/// d = 3) from the uniform start after the peer protocol's 100 warm-up steps (Δt = 0.05,
+/// skin 0.3), on a pool of `threads`, handed to `f` on that pool.
+pub fn peer_state<const D: usize, T: Send>(
     n: usize,
     threads: usize,
-    f: impl FnOnce(System<2>) -> Result<T, Error> + Send,
+    phi: f64,
+    f: impl FnOnce(System<D>) -> Result<T, Error> + Send,
 ) -> Result<T, Error> {
     let radii = species_radii(n);
-    let l = box_length(2, &radii, 0.9);
-    let pos = uniform_positions::<2>(n, l, 0);
+    let l = box_length(D, &radii, phi);
+    let pos = uniform_positions::<D>(n, l, 0);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()?;
     pool.install(|| {
-        let mut sys = System::new(PeriodicBox::<2>::new(l), &pos, &radii, 0.3)?;
+        let mut sys = System::new(PeriodicBox::<D>::new(l), &pos, &radii, 0.3)?;
         for _ in 0..100 {
             sys.forces_and_advance(0.05)?;
         }

@@ -1,6 +1,7 @@
 //! Building the Verlet list: per chunk of particles (in cell order) the close candidates of
 //! the forward cells, then the rows, the tiles and the build positions.
 
+use super::lanes::{LanePositions, Run, GROUP};
 use super::{CellSort, Grid, NeighbourError, VerletList, CHUNK, GENERATIONS};
 use crate::tiles::Tiles;
 use crate::{PeriodicBox, Vector};
@@ -124,6 +125,15 @@ impl<const D: usize> VerletList<D> {
                 Tiles::single(n)
             };
             let (items, slot) = (&items, &slot);
+            // Runs of consecutive particles in d = 3: their distance tests go four at a time.
+            // In d = 2 a run holds about 6 candidates (3 cells of ~2 particles at φ = 0.9),
+            // too few to fill the groups: there the scalar scan was measured faster.
+            let lanes = if sorted && D == 3 {
+                cut.lanes(pos)
+            } else {
+                None
+            };
+            let lanes = lanes.as_ref();
             let rows = (0..chunks)
                 .into_par_iter()
                 .map(|c| {
@@ -133,7 +143,8 @@ impl<const D: usize> VerletList<D> {
                     let mut list = vec![0u32; CHUNK * 4];
                     let mut w = 0;
                     let mut st = [(0usize, false); 13];
-                    let mut fwd: Vec<(std::ops::Range<usize>, bool)> = Vec::with_capacity(13);
+                    let mut fwd: Vec<Run> = Vec::with_capacity(13);
+                    let mut runs: Vec<Run> = Vec::with_capacity(14);
                     let mut fwd_cell = usize::MAX;
                     let mut fwd_total = 0;
                     let mut walk = cell_start.partition_point(|&s| s as usize <= c * CHUNK) - 1;
@@ -196,7 +207,8 @@ impl<const D: usize> VerletList<D> {
                         // one: no branch on the outcome of each distance test.
                         let own = me + 1..cell_start[cell + 1] as usize;
                         let total = own.len() + fwd_total;
-                        if w + total > list.len() {
+                        // Room for a whole group after the last close candidate.
+                        if w + total + GROUP > list.len() {
                             list.resize(2 * list.len() + total, 0);
                         }
                         let out = &mut list[w..];
@@ -208,17 +220,23 @@ impl<const D: usize> VerletList<D> {
                                 Some((r, wraps)) if r.start == own.end => (r.end, 1, *wraps),
                                 _ => (own.end, 0, false),
                             };
-                            let scan =
-                                |run: std::ops::Range<usize>, wraps: bool, out: &mut [u32]| {
+                            if let Some(lanes) = lanes {
+                                runs.clear();
+                                runs.push((own.start..end, wraps));
+                                runs.extend_from_slice(&fwd[skip..]);
+                                k = lanes.scan(bx, i, &runs, out);
+                            } else {
+                                let scan = |run: std::ops::Range<usize>, wraps, out: &mut [u32]| {
                                     if wraps {
                                         scan_run::<D, C, true>(bx, pos, cut, i, run, out)
                                     } else {
                                         scan_run::<D, C, false>(bx, pos, cut, i, run, out)
                                     }
                                 };
-                            k += scan(own.start..end, wraps, out);
-                            for (r, wraps) in &fwd[skip..] {
-                                k += scan(r.clone(), *wraps, &mut out[k..]);
+                                k += scan(own.start..end, wraps, out);
+                                for (r, wraps) in &fwd[skip..] {
+                                    k += scan(r.clone(), *wraps, &mut out[k..]);
+                                }
                             }
                         } else {
                             for r in std::iter::once(own).chain(fwd.iter().map(|r| r.0.clone())) {
@@ -311,6 +329,11 @@ trait PairCut: Sync {
         None
     }
 
+    /// The positions and radii for the four-lane scan, when the cutoffs come from radii.
+    fn lanes<const D: usize>(&self, _pos: &[Vector<D>]) -> Option<LanePositions<D>> {
+        None
+    }
+
     /// cut2(i, j) for the j of a run, in order.
     fn cut2_run(&self, i: usize, run: std::ops::Range<usize>) -> impl Iterator<Item = f64> + '_ {
         run.map(move |j| self.cut2(i, j))
@@ -332,6 +355,10 @@ impl PairCut for RadiiCut<'_> {
 
     fn radii(&self) -> Option<&[f64]> {
         Some(self.radii)
+    }
+
+    fn lanes<const D: usize>(&self, pos: &[Vector<D>]) -> Option<LanePositions<D>> {
+        Some(LanePositions::new(pos, self.radii, self.skin))
     }
 
     /// The radii of the run read in step with the positions, R_i once.

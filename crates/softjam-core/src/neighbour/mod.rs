@@ -23,6 +23,7 @@ pub enum NeighbourError {
 
 mod build;
 mod grid;
+mod lanes;
 mod query;
 
 pub use grid::{cell_order, cell_sort, CellSort};
