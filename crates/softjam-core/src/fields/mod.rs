@@ -6,7 +6,9 @@ use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::{Mutex, OnceLock};
 
 mod pair_pass;
+mod slot;
 use pair_pass::*;
+use slot::Slot;
 
 /// Particles per parallel work item of the per-particle sweep. Partial sums are formed per
 /// chunk and added in chunk order, so reductions do not depend on the number of threads.
@@ -35,10 +37,12 @@ pub struct ForceSums {
 /// pair).
 #[derive(Debug, Default)]
 pub struct PairScratch<const D: usize> {
-    /// F_i as f64 bits while the pairs are added in: the tiles of a phase write disjoint
-    /// particles ([`crate::tiles::Tiles`]), but not disjoint slices, so the writes go through relaxed atomics
-    /// (plain loads and stores on x86-64; no read-modify-write instruction). Zero between passes.
-    acc: Vec<[AtomicU64; D]>,
+    /// F_i while the pairs are added in ([`Slot`]), zero between passes. The pass itself holds
+    /// the scratch mutably; once it is over, [`take_chunk`] and [`take_each`] take a chunk's
+    /// forces out under that chunk's lock in `taken`.
+    acc: Vec<Slot<D>>,
+    /// One per [`CHUNK`] of `acc`.
+    taken: Vec<Mutex<()>>,
     /// Σ_j 4/D_ij² over the contacts of each particle, as f64 bits, for a pass that asks for
     /// the stiffness bound ([`pair_terms_with_stiffness`]); empty otherwise, zero between passes.
     stiff: Vec<AtomicU64>,
@@ -64,7 +68,8 @@ impl<const D: usize> Clone for PairScratch<D> {
     /// The derived caches; the sums in progress are zero between passes anyway.
     fn clone(&self) -> Self {
         Self {
-            acc: zeros(self.acc.len()),
+            acc: slots(self.acc.len()),
+            taken: locks(self.acc.len()),
             stiff: (0..self.stiff.len()).map(|_| AtomicU64::new(0)).collect(),
             probe: zeros(self.probe.len()),
             inv_d: self.inv_d.clone(),
@@ -77,6 +82,14 @@ impl<const D: usize> Clone for PairScratch<D> {
     }
 }
 
+fn slots<const D: usize>(n: usize) -> Vec<Slot<D>> {
+    (0..n).into_par_iter().map(|_| Slot::default()).collect()
+}
+
+fn locks(n: usize) -> Vec<Mutex<()>> {
+    (0..n.div_ceil(CHUNK)).map(|_| Mutex::new(())).collect()
+}
+
 fn zeros<const D: usize>(n: usize) -> Vec<[AtomicU64; D]> {
     (0..n)
         .into_par_iter()
@@ -86,7 +99,8 @@ fn zeros<const D: usize>(n: usize) -> Vec<[AtomicU64; D]> {
 
 impl<const D: usize> PairScratch<D> {
     pub fn bytes(&self) -> usize {
-        self.acc.capacity() * 8 * D
+        self.acc.capacity() * std::mem::size_of::<Slot<D>>()
+            + self.taken.capacity() * std::mem::size_of::<Mutex<()>>()
             + self.stiff.capacity() * 8
             + self.probe.capacity() * 8 * D
             + self.inv_d.capacity() * 8
@@ -139,9 +153,11 @@ pub fn force_pass<const D: usize, P: PairPotential>(
     let chunks: Vec<Mutex<&mut [Vector<D>]>> = forces.chunks_mut(CHUNK).map(Mutex::new).collect();
     let particle_sums: Vec<OnceLock<ParticleSums>> =
         chunks.iter().map(|_| OnceLock::new()).collect();
-    let sweep = |c: usize, acc: &[[AtomicU64; D]]| {
+    let sweep = |c: usize, acc: &[Slot<D>]| {
         let mut out = chunks[c].lock().expect("one claim per chunk");
-        let change2 = take_forces(&acc[c * CHUNK..], &mut out);
+        // SAFETY: the sweep runs once per chunk, after every tile phase (pair_pass).
+        #[allow(unsafe_code)]
+        let change2 = unsafe { take_forces(&acc[c * CHUNK..], &mut out) };
         let (f2sum, f2max) = force_sums(&out);
         let _ = particle_sums[c].set((f2sum, f2max, change2, Moved::default()));
     };
@@ -252,7 +268,12 @@ pub fn take_chunk<const D: usize>(
     out: &mut [Vector<D>],
 ) -> ParticleSums {
     let acc = &scratch.acc[c * CHUNK..c * CHUNK + out.len()];
-    let change2 = take_forces(acc, out);
+    let _mine = scratch.taken[c]
+        .lock()
+        .expect("a chunk's forces taken whole");
+    // SAFETY: under the chunk's lock, and no pass runs while `scratch` is shared.
+    #[allow(unsafe_code)]
+    let change2 = unsafe { take_forces(acc, out) };
     let (f2sum, f2max) = force_sums(out);
     (f2sum, f2max, change2, Moved::default())
 }
@@ -267,12 +288,13 @@ pub fn take_each<const D: usize>(
     len: usize,
     mut f: impl FnMut(usize, &Vector<D>),
 ) {
+    let _mine = scratch.taken[c]
+        .lock()
+        .expect("a chunk's forces taken whole");
     for (k, a) in scratch.acc[c * CHUNK..c * CHUNK + len].iter().enumerate() {
-        let mut v = [0.0; D];
-        for (x, q) in v.iter_mut().zip(a) {
-            *x = f64::from_bits(q.load(Relaxed));
-            q.store(0, Relaxed);
-        }
+        // SAFETY: under the chunk's lock, and no pass runs while `scratch` is shared.
+        #[allow(unsafe_code)]
+        let v = unsafe { a.take() };
         f(k, &v);
     }
 }
@@ -284,33 +306,34 @@ pub fn finish_sums(pair: &PairTotals, chunks: &[ParticleSums]) -> ForceSums {
 
 /// The summed forces out of `acc` into `out`, leaving `acc` zero for the next pass; returns
 /// max |new − old|² over the chunk.
+///
+/// # Safety
+/// No other thread touches the first `out.len()` slots of `acc` during the call.
+#[allow(unsafe_code)]
 #[inline(always)]
-fn take_forces<const D: usize>(acc: &[[AtomicU64; D]], out: &mut [Vector<D>]) -> f64 {
+unsafe fn take_forces<const D: usize>(acc: &[Slot<D>], out: &mut [Vector<D>]) -> f64 {
     let mut change2 = 0.0f64;
     for (o, a) in out.iter_mut().zip(acc) {
-        change2 = crate::max(change2, take_force(a, o));
+        // SAFETY: the caller's contract.
+        let (f, d2) = unsafe { take_new_force(a, o) };
+        *o = f;
+        change2 = crate::max(change2, d2);
     }
     change2
 }
 
-/// One particle's summed force out of its accumulator into `o`, leaving the accumulator zero;
-/// returns |new − old|².
-#[inline(always)]
-fn take_force<const D: usize>(a: &[AtomicU64; D], o: &mut Vector<D>) -> f64 {
-    let (f, d2) = take_new_force(a, o);
-    *o = f;
-    d2
-}
-
 /// One particle's summed force out of its accumulator, leaving the accumulator zero, with
 /// |new − old|² against `old`.
+///
+/// # Safety
+/// No other thread touches `a` during the call.
+#[allow(unsafe_code)]
 #[inline(always)]
-fn take_new_force<const D: usize>(a: &[AtomicU64; D], old: &Vector<D>) -> (Vector<D>, f64) {
-    let mut f = [0.0; D];
+unsafe fn take_new_force<const D: usize>(a: &Slot<D>, old: &Vector<D>) -> (Vector<D>, f64) {
+    // SAFETY: the caller's contract.
+    let f = unsafe { a.take() };
     let mut d2 = 0.0;
     for c in 0..D {
-        f[c] = f64::from_bits(a[c].load(Relaxed));
-        a[c].store(0, Relaxed);
         let d = f[c] - old[c];
         d2 += d * d;
     }
@@ -362,7 +385,7 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     let particle_sums: Vec<OnceLock<ParticleSums>> =
         chunks.iter().map(|_| OnceLock::new()).collect();
     let xb = mv.build_positions;
-    let sweep = |c: usize, acc: &[[AtomicU64; D]]| {
+    let sweep = |c: usize, acc: &[Slot<D>]| {
         let mut guard = chunks[c].lock().expect("one claim per chunk");
         let (out, xs, ims) = &mut *guard;
         // One pass: take the force, its sums (in particle order, as `take_forces` and
@@ -381,7 +404,10 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
             // The force in registers: read back from `out`, the 8-byte stores just made would
             // be loaded as one 16-byte vector, which the CPU cannot forward from its store
             // buffer (perf: 38 % of the sweep stalled on that load at d = 3).
-            let (f, d2) = take_new_force(a, o);
+            // SAFETY: the sweep runs once per chunk, after every tile phase (pair_pass), and
+            // reads only its own chunk's slots.
+            #[allow(unsafe_code)]
+            let (f, d2) = unsafe { take_new_force(a, o) };
             *o = f;
             change2 = crate::max(change2, d2);
             let step: Vector<D> = std::array::from_fn(|c| dt * f[c]);

@@ -23,8 +23,7 @@ pub(super) fn pair_pass<const D: usize, P: PairPotential>(
 
 /// A sweep over the particles in chunks of [`CHUNK`] that runs in the pair pass's parallel
 /// region once every pair is in: `(chunks, f)`, `f(c, acc)` for chunk c.
-pub(super) type Sweep<'a, const D: usize> =
-    Option<(usize, &'a (dyn Fn(usize, &[[AtomicU64; D]]) + Sync))>;
+pub(super) type Sweep<'a, const D: usize> = Option<(usize, &'a (dyn Fn(usize, &[Slot<D>]) + Sync))>;
 
 /// The pair pass; with `STIFF` each contact also adds 4/D_ij² to both particles' entries of
 /// `scratch.stiff` (a contact is a pair with a positive force term, r < D_ij) and its block
@@ -44,7 +43,8 @@ pub(super) fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool
     let n = pos.len();
     let radii = &radii[..n];
     if scratch.acc.len() != n {
-        scratch.acc = zeros(n);
+        scratch.acc = slots(n);
+        scratch.taken = locks(n);
     }
     if STIFF && scratch.stiff.len() != n {
         scratch.stiff = (0..n).into_par_iter().map(|_| AtomicU64::new(0)).collect();
@@ -128,20 +128,26 @@ pub(super) fn pair_pass_with<const D: usize, P: PairPotential, const STIFF: bool
     super::taken(sums)
 }
 
-/// F_i += t·d and F_j −= t·d for each pair (i, j) of a block, in order.
+/// F_i += t·d and F_j −= t·d for each pair (i, j) of a block, in order: each as whole vectors
+/// (the same adds per component, so the same bits as component by component).
 #[inline(always)]
 pub(super) fn scatter<const D: usize>(
-    acc: &[[AtomicU64; D]],
+    acc: &[Slot<D>],
     (firsts, seconds): (&[u32], &[u32]),
     d: &[Vector<D>],
     terms: &[f64],
 ) {
     for (((&i, &j), d), &t) in firsts.iter().zip(seconds).zip(d).zip(terms) {
         let (fi, fj) = (&acc[i as usize], &acc[j as usize]);
-        for c in 0..D {
-            let q = d[c] * t;
-            fi[c].store((f64::from_bits(fi[c].load(Relaxed)) + q).to_bits(), Relaxed);
-            fj[c].store((f64::from_bits(fj[c].load(Relaxed)) - q).to_bits(), Relaxed);
+        let q: [f64; D] = std::array::from_fn(|c| d[c] * t);
+        // SAFETY: a block belongs to one tile, and the tiles that run at once (those of one
+        // phase) write disjoint particles (`Tiles`; tested in tiles.rs); phases follow one
+        // another through run_phases' release and acquire counts, and the pass holds the
+        // scratch mutably, so nothing else touches the slots meanwhile.
+        #[allow(unsafe_code)]
+        unsafe {
+            fi.add(&q);
+            fj.sub(&q);
         }
     }
 }
