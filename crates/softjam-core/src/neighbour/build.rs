@@ -125,10 +125,12 @@ impl<const D: usize> VerletList<D> {
                 Tiles::single(n)
             };
             let (items, slot) = (&items, &slot);
-            // Runs of consecutive particles in d = 3: their distance tests go four at a time.
-            // In d = 2 a run holds about 6 candidates (3 cells of ~2 particles at φ = 0.9),
-            // too few to fill the groups: there the scalar scan was measured faster.
-            let lanes = if sorted && D == 3 {
+            // Runs of consecutive particles in d = 3: their distance tests go four at a time
+            // where the build has AVX2. In d = 2 a run holds about 6 candidates (3 cells of ~2
+            // particles at φ = 0.9), too few to fill the groups: there the scalar scan was
+            // measured faster.
+            let avx2 = cfg!(all(target_arch = "x86_64", target_feature = "avx2"));
+            let lanes = if sorted && D == 3 && avx2 {
                 cut.lanes(pos)
             } else {
                 None
@@ -321,7 +323,7 @@ impl<const D: usize> VerletList<D> {
 type ChunkRows = (Vec<u32>, Vec<u32>);
 
 /// The squared cutoff of each pair.
-trait PairCut: Sync {
+pub(super) trait PairCut: Sync {
     fn cut2(&self, i: usize, j: usize) -> f64;
 
     /// The radii the cutoffs come from, if they do.
@@ -341,9 +343,9 @@ trait PairCut: Sync {
 }
 
 /// (R_i + R_j + skin)², the simulator's list.
-struct RadiiCut<'a> {
-    radii: &'a [f64],
-    skin: f64,
+pub(super) struct RadiiCut<'a> {
+    pub(super) radii: &'a [f64],
+    pub(super) skin: f64,
 }
 
 impl PairCut for RadiiCut<'_> {
@@ -386,7 +388,7 @@ impl<F: Fn(usize, usize) -> f64 + Sync> PairCut for FnCut<F> {
 /// overlap `out`, so they stay in registers instead of being reloaded per candidate. Without
 /// `WRAP` the plain difference is taken (a run that does not cross the box edge).
 #[inline(never)]
-fn scan_run<const D: usize, C: PairCut, const WRAP: bool>(
+pub(super) fn scan_run<const D: usize, C: PairCut, const WRAP: bool>(
     bx: &PeriodicBox<D>,
     pos: &[Vector<D>],
     cut: &C,

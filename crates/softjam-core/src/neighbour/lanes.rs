@@ -10,6 +10,10 @@ pub(super) const GROUP: usize = 4;
 
 /// Positions by component and the radii, each `GROUP` entries longer than the particles
 /// (zeros): a group that starts inside a run may read past the last particle.
+#[cfg_attr(
+    not(all(target_arch = "x86_64", target_feature = "avx2")),
+    allow(dead_code)
+)]
 pub(super) struct LanePositions<const D: usize> {
     x: [Vec<f64>; D],
     r: Vec<f64>,
@@ -37,7 +41,8 @@ impl<const D: usize> LanePositions<D> {
     /// and returns how many. A run is a range of particles and whether it crosses the box
     /// edge (then the differences take the minimum image). The same products and sums in each
     /// lane as the scalar scan, so the same list. One call per particle: the particle's
-    /// coordinates are loaded into registers once for all its runs.
+    /// coordinates are loaded into registers once for all its runs. Only for builds with
+    /// AVX2: without it the list build takes the scalar scan and makes no `LanePositions`.
     pub(super) fn scan(
         &self,
         bx: &PeriodicBox<D>,
@@ -51,7 +56,10 @@ impl<const D: usize> LanePositions<D> {
         #[allow(unsafe_code)]
         return unsafe { self.scan_avx2(bx, i, runs, out) };
         #[allow(unreachable_code)]
-        self.scan_lanes(bx, i, runs, out)
+        {
+            let _ = (bx, i, runs, out);
+            unreachable!("the list build asks for the vector scan only with AVX2")
+        }
     }
 
     /// [`Self::scan`] in AVX2: a group's four tests in one register each step, the close
@@ -98,28 +106,6 @@ impl<const D: usize> LanePositions<D> {
         }
         k
     }
-
-    /// [`Self::scan`] without vector instructions (other CPUs than x86-64 with AVX2).
-    #[cfg_attr(all(target_arch = "x86_64", target_feature = "avx2"), allow(dead_code))]
-    fn scan_lanes(&self, bx: &PeriodicBox<D>, i: usize, runs: &[Run], out: &mut [u32]) -> usize {
-        let xi: [f64; D] = std::array::from_fn(|a| self.x[a][i]);
-        let (ri, skin) = (self.r[i], self.skin);
-        let mut k = 0;
-        for (run, wraps) in runs {
-            for j in run.clone() {
-                let mut r2 = 0.0;
-                for (a, xs) in self.x.iter().enumerate() {
-                    let d = xi[a] - xs[j];
-                    let d = if *wraps { bx.image1(d) } else { d };
-                    r2 += d * d;
-                }
-                let c = ri + self.r[j] + skin;
-                out[k] = j as u32;
-                k += usize::from(r2 < c * c);
-            }
-        }
-        k
-    }
 }
 
 /// A run of candidates: consecutive particles, and whether they are reached across the box
@@ -145,13 +131,14 @@ const COMPRESS: [[u32; GROUP]; 16] = {
     t
 };
 
-#[cfg(test)]
+#[cfg(all(test, target_arch = "x86_64", target_feature = "avx2"))]
 mod tests {
+    use super::super::build::{scan_run, RadiiCut};
     use super::*;
     use crate::rng::{uniform, Purpose};
 
-    /// The vector scan keeps the same candidates as the scalar one, in and across the box
-    /// edge, for runs of every length from empty to a few groups.
+    /// The vector scan keeps the same candidates as the list build's scalar scan, in and
+    /// across the box edge, for runs of every length from empty to a few groups.
     #[test]
     fn avx2_scan_keeps_what_the_scalar_scan_keeps() {
         let n = 200;
@@ -165,16 +152,21 @@ mod tests {
             .collect();
         let radii: Vec<f64> = (0..n).map(|i| if i % 2 == 0 { 1.0 } else { 1.4 }).collect();
         let lanes = LanePositions::new(&pos, &radii, 0.3);
+        let cut = RadiiCut {
+            radii: &radii,
+            skin: 0.3,
+        };
         let (mut a, mut b) = (vec![0u32; 2 * n], vec![0u32; 2 * n]);
         let mut kept = 0;
         for i in 0..n {
             for len in 0..13 {
                 let start = (i * 7) % (n - len);
-                let run = start..start + len;
                 // The run twice, once through the edge, once not (its second half).
-                let runs = [(run.clone(), true), (start + len / 2..start + len, false)];
+                let (wrapped, plain) = (start..start + len, start + len / 2..start + len);
+                let runs = [(wrapped.clone(), true), (plain.clone(), false)];
                 let ka = lanes.scan(&bx, i, &runs, &mut a);
-                let kb = lanes.scan_lanes(&bx, i, &runs, &mut b);
+                let kb = scan_run::<3, _, true>(&bx, &pos, &cut, i, wrapped, &mut b);
+                let kb = kb + scan_run::<3, _, false>(&bx, &pos, &cut, i, plain, &mut b[kb..]);
                 assert_eq!(a[..ka], b[..kb], "i {i} runs {runs:?}");
                 kept += ka;
             }
