@@ -128,7 +128,9 @@ impl<const D: usize> VerletList<D> {
             // Runs of consecutive particles in d = 3: their distance tests go four at a time
             // where the build has AVX2. In d = 2 a run holds about 6 candidates (3 cells of ~2
             // particles at φ = 0.9), too few to fill the groups: there the scalar scan was
-            // measured faster.
+            // measured faster, and the vector scan without per-group bounds checks still
+            // takes about as many instructions (callgrind: 2 % fewer for the whole build,
+            // the copy of the positions included).
             let avx2 = cfg!(all(target_arch = "x86_64", target_feature = "avx2"));
             let lanes = if sorted && D == 3 && avx2 {
                 cut.lanes(pos)

@@ -22,16 +22,9 @@ pub(super) struct LanePositions<const D: usize> {
 
 impl<const D: usize> LanePositions<D> {
     pub(super) fn new(pos: &[Vector<D>], radii: &[f64], skin: f64) -> Self {
-        let n = pos.len();
-        let padded = |f: &(dyn Fn(usize) -> f64 + Sync)| -> Vec<f64> {
-            let mut v = Vec::with_capacity(n + GROUP);
-            v.par_extend((0..n).into_par_iter().map(f));
-            v.resize(n + GROUP, 0.0);
-            v
-        };
         Self {
-            x: std::array::from_fn(|a| padded(&|i| pos[i][a])),
-            r: padded(&|i| radii[i]),
+            x: std::array::from_fn(|a| padded(pos, |p| p[a])),
+            r: padded(radii, |&r| r),
             skin,
         }
     }
@@ -64,48 +57,81 @@ impl<const D: usize> LanePositions<D> {
 
     /// [`Self::scan`] in AVX2: a group's four tests in one register each step, the close
     /// ones' indices moved to the front by a table of the 16 masks and stored as one vector.
+    /// Loads and stores through pointers, the bounds checked once per call instead of per
+    /// group (per group they were a third of the scan's instructions).
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     #[target_feature(enable = "avx2")]
     fn scan_avx2(&self, bx: &PeriodicBox<D>, i: usize, runs: &[Run], out: &mut [u32]) -> usize {
         use std::arch::x86_64::*;
-        let load = |s: &[f64]| _mm256_set_pd(s[3], s[2], s[1], s[0]);
+        let n = self.r.len() - GROUP;
+        let total: usize = runs.iter().map(|r| r.0.len()).sum();
+        assert!(
+            runs.iter().all(|r| r.0.start <= r.0.end && r.0.end <= n),
+            "runs inside the particles"
+        );
+        assert!(
+            out.len() >= total + GROUP,
+            "room for a whole group after the runs"
+        );
         let xi: [__m256d; D] = std::array::from_fn(|a| _mm256_set1_pd(self.x[a][i]));
         let ri_skin = (_mm256_set1_pd(self.r[i]), _mm256_set1_pd(self.skin));
         let (half, l) = (_mm256_set1_pd(0.5 * bx.side()), _mm256_set1_pd(bx.side()));
         let neg_half = _mm256_set1_pd(-0.5 * bx.side());
+        let xs: [*const f64; D] = std::array::from_fn(|a| self.x[a].as_ptr());
+        let rs = self.r.as_ptr();
+        let o = out.as_mut_ptr();
         let mut k = 0;
         for &(ref run, wraps) in runs {
-            let groups = run.len().div_ceil(GROUP);
-            let len = groups * GROUP;
-            let xs: [&[f64]; D] = std::array::from_fn(|a| &self.x[a][run.start..run.start + len]);
-            let rs = &self.r[run.start..run.start + len];
-            for g in 0..groups {
-                let at = g * GROUP..(g + 1) * GROUP;
-                let mut r2 = _mm256_setzero_pd();
-                for a in 0..D {
-                    let mut d = _mm256_sub_pd(xi[a], load(&xs[a][at.clone()]));
-                    if wraps {
-                        // PeriodicBox::image1, lane by lane: (dx − up) + down.
-                        let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, half), l);
-                        let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d, neg_half), l);
-                        d = _mm256_add_pd(_mm256_sub_pd(d, up), down);
+            let mut at = run.start;
+            while at < run.end {
+                // SAFETY: at < run.end ≤ n, and each array holds n + GROUP values, so the four
+                // from `at` are inside it (asserted above).
+                #[allow(unsafe_code)]
+                let (r2, rj) = unsafe {
+                    let mut r2 = _mm256_setzero_pd();
+                    for a in 0..D {
+                        let mut d = _mm256_sub_pd(xi[a], _mm256_loadu_pd(xs[a].add(at)));
+                        if wraps {
+                            // PeriodicBox::image1, lane by lane: (dx − up) + down.
+                            let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, half), l);
+                            let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d, neg_half), l);
+                            d = _mm256_add_pd(_mm256_sub_pd(d, up), down);
+                        }
+                        r2 = _mm256_add_pd(r2, _mm256_mul_pd(d, d));
                     }
-                    r2 = _mm256_add_pd(r2, _mm256_mul_pd(d, d));
-                }
-                let c = _mm256_add_pd(_mm256_add_pd(ri_skin.0, load(&rs[at])), ri_skin.1);
+                    (r2, _mm256_loadu_pd(rs.add(at)))
+                };
+                let c = _mm256_add_pd(_mm256_add_pd(ri_skin.0, rj), ri_skin.1);
                 let close = _mm256_cmp_pd::<_CMP_LT_OQ>(r2, _mm256_mul_pd(c, c));
                 let mut m = _mm256_movemask_pd(close) as usize;
-                if g + 1 == groups {
-                    m &= (1 << (run.len() - g * GROUP)) - 1;
+                let left = run.end - at;
+                if left < GROUP {
+                    m &= (1 << left) - 1;
                 }
-                let base = (run.start + g * GROUP) as u32;
-                let o: &mut [u32; GROUP] = (&mut out[k..k + GROUP]).try_into().expect("a group");
-                *o = COMPRESS[m].map(|x| base + x);
+                // SAFETY: a row of COMPRESS is four u32, the 16 bytes loaded; k counts the
+                // close candidates so far, at most `total`, and `out` holds total + GROUP
+                // (asserted above), so the four stored are inside it.
+                #[allow(unsafe_code)]
+                unsafe {
+                    let lanes = _mm_loadu_si128(COMPRESS[m].as_ptr().cast());
+                    let j = _mm_add_epi32(_mm_set1_epi32(at as i32), lanes);
+                    _mm_storeu_si128(o.add(k).cast(), j);
+                }
                 k += m.count_ones() as usize;
+                at += GROUP;
             }
         }
         k
     }
+}
+
+/// `f` of each item, then `GROUP` zeros. Generic rather than through a `dyn Fn`, which cost a
+/// call per element (callgrind: a fifth of a d = 2 list build's instructions).
+fn padded<T: Sync>(items: &[T], f: impl Fn(&T) -> f64 + Sync + Send) -> Vec<f64> {
+    let mut v = Vec::with_capacity(items.len() + GROUP);
+    v.par_extend(items.par_iter().map(f));
+    v.resize(items.len() + GROUP, 0.0);
+    v
 }
 
 /// A run of candidates: consecutive particles, and whether they are reached across the box
