@@ -125,18 +125,12 @@ impl<const D: usize> VerletList<D> {
                 Tiles::single(n)
             };
             let (items, slot) = (&items, &slot);
-            // Runs of consecutive particles in d = 3: their distance tests go four at a time
-            // where the build has AVX2. In d = 2 a run holds about 6 candidates (3 cells of ~2
-            // particles at φ = 0.9), too few to fill the groups: there the scalar scan was
-            // measured faster, and the vector scan without per-group bounds checks still
-            // takes about as many instructions (callgrind: 2 % fewer for the whole build,
-            // the copy of the positions included).
+            // Runs of consecutive particles: their distance tests go four at a time where the
+            // build has AVX2 (in d = 2 too, where a run holds only about 3 to 7 candidates:
+            // with the bounds checked per run rather than per group the vector scan still
+            // takes 10 % fewer instructions for the whole build than the scalar one).
             let avx2 = cfg!(all(target_arch = "x86_64", target_feature = "avx2"));
-            let lanes = if sorted && D == 3 && avx2 {
-                cut.lanes(pos)
-            } else {
-                None
-            };
+            let lanes = if sorted && avx2 { cut.lanes(pos) } else { None };
             let lanes = lanes.as_ref();
             let rows = (0..chunks)
                 .into_par_iter()

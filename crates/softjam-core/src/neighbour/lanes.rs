@@ -57,76 +57,107 @@ impl<const D: usize> LanePositions<D> {
 
     /// [`Self::scan`] in AVX2: a group's four tests in one register each step, the close
     /// ones' indices moved to the front by a table of the 16 masks and stored as one vector.
-    /// Loads and stores through pointers, the bounds checked once per call instead of per
-    /// group (per group they were a third of the scan's instructions).
+    /// Loads and stores through pointers, the bounds checked once per run instead of per
+    /// group (per group they were a third of the scan's instructions); a run's full groups
+    /// first, then its last, partial one with the lanes past the run masked off.
     #[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
     #[target_feature(enable = "avx2")]
     fn scan_avx2(&self, bx: &PeriodicBox<D>, i: usize, runs: &[Run], out: &mut [u32]) -> usize {
         use std::arch::x86_64::*;
         let n = self.r.len() - GROUP;
-        let total: usize = runs.iter().map(|r| r.0.len()).sum();
-        assert!(
-            runs.iter().all(|r| r.0.start <= r.0.end && r.0.end <= n),
-            "runs inside the particles"
-        );
-        assert!(
-            out.len() >= total + GROUP,
-            "room for a whole group after the runs"
-        );
-        let xi: [__m256d; D] = std::array::from_fn(|a| _mm256_set1_pd(self.x[a][i]));
-        let ri_skin = (_mm256_set1_pd(self.r[i]), _mm256_set1_pd(self.skin));
-        let (half, l) = (_mm256_set1_pd(0.5 * bx.side()), _mm256_set1_pd(bx.side()));
-        let neg_half = _mm256_set1_pd(-0.5 * bx.side());
-        let xs: [*const f64; D] = std::array::from_fn(|a| self.x[a].as_ptr());
-        let rs = self.r.as_ptr();
-        let o = out.as_mut_ptr();
+        let probe = Probe::<D> {
+            xi: std::array::from_fn(|a| _mm256_set1_pd(self.x[a][i])),
+            ri: _mm256_set1_pd(self.r[i]),
+            skin: _mm256_set1_pd(self.skin),
+            half: _mm256_set1_pd(0.5 * bx.side()),
+            neg_half: _mm256_set1_pd(-0.5 * bx.side()),
+            l: _mm256_set1_pd(bx.side()),
+            xs: std::array::from_fn(|a| self.x[a].as_ptr()),
+            rs: self.r.as_ptr(),
+            out: out.as_mut_ptr(),
+        };
         let mut k = 0;
         for &(ref run, wraps) in runs {
+            // Each group adds at most four to k and the last stores four from at most
+            // k + run.len() − 1, so room for the run and a group covers every store.
+            assert!(
+                run.end <= n && k + run.len() + GROUP <= out.len(),
+                "a run inside the particles, and room for it in out"
+            );
+            let full = run.start + run.len() / GROUP * GROUP;
             let mut at = run.start;
-            while at < run.end {
-                // SAFETY: at < run.end ≤ n, and each array holds n + GROUP values, so the four
-                // from `at` are inside it (asserted above).
-                #[allow(unsafe_code)]
-                let (r2, rj) = unsafe {
-                    let mut r2 = _mm256_setzero_pd();
-                    for a in 0..D {
-                        let mut d = _mm256_sub_pd(xi[a], _mm256_loadu_pd(xs[a].add(at)));
-                        if wraps {
-                            // PeriodicBox::image1, lane by lane: (dx − up) + down.
-                            let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, half), l);
-                            let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d, neg_half), l);
-                            d = _mm256_add_pd(_mm256_sub_pd(d, up), down);
-                        }
-                        r2 = _mm256_add_pd(r2, _mm256_mul_pd(d, d));
-                    }
-                    (r2, _mm256_loadu_pd(rs.add(at)))
-                };
-                let c = _mm256_add_pd(_mm256_add_pd(ri_skin.0, rj), ri_skin.1);
-                let close = _mm256_cmp_pd::<_CMP_LT_OQ>(r2, _mm256_mul_pd(c, c));
-                let mut m = _mm256_movemask_pd(close) as usize;
-                let left = run.end - at;
-                if left < GROUP {
-                    m &= (1 << left) - 1;
-                }
-                // SAFETY: a row of COMPRESS is four u32, the 16 bytes loaded; k counts the
-                // close candidates so far, at most `total`, and `out` holds total + GROUP
-                // (asserted above), so the four stored are inside it.
+            #[allow(unsafe_code)]
+            while at < full {
+                // SAFETY: at < run.end ≤ n and the room in out (asserted above).
+                unsafe { probe.group(at, 0b1111, wraps, &mut k) };
+                at += GROUP;
+            }
+            if at < run.end {
+                // SAFETY: as above.
                 #[allow(unsafe_code)]
                 unsafe {
-                    let lanes = _mm_loadu_si128(COMPRESS[m].as_ptr().cast());
-                    let j = _mm_add_epi32(_mm_set1_epi32(at as i32), lanes);
-                    _mm_storeu_si128(o.add(k).cast(), j);
-                }
-                k += m.count_ones() as usize;
-                at += GROUP;
+                    probe.group(at, (1 << (run.end - at)) - 1, wraps, &mut k)
+                };
             }
         }
         k
     }
 }
 
+/// What a particle's scan tests each group against, and where it reads and writes.
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+struct Probe<const D: usize> {
+    xi: [std::arch::x86_64::__m256d; D],
+    ri: std::arch::x86_64::__m256d,
+    skin: std::arch::x86_64::__m256d,
+    half: std::arch::x86_64::__m256d,
+    neg_half: std::arch::x86_64::__m256d,
+    l: std::arch::x86_64::__m256d,
+    xs: [*const f64; D],
+    rs: *const f64,
+    out: *mut u32,
+}
+
+#[cfg(all(target_arch = "x86_64", target_feature = "avx2"))]
+impl<const D: usize> Probe<D> {
+    /// The close ones of the four candidates from `at` (of their lanes, those in `keep`)
+    /// stored at `k`, and `k` advanced past them.
+    ///
+    /// # Safety
+    /// `at` + GROUP is within the position and radius arrays (they are n + GROUP long, so
+    /// at ≤ n will do), and `out` holds `k` + GROUP entries.
+    #[inline(always)]
+    #[allow(unsafe_code)]
+    unsafe fn group(&self, at: usize, keep: i32, wraps: bool, k: &mut usize) {
+        use std::arch::x86_64::*;
+        // SAFETY: the caller's contract; AVX2 is enabled for the whole build (the cfg).
+        unsafe {
+            let mut r2 = _mm256_setzero_pd();
+            for a in 0..D {
+                let mut d = _mm256_sub_pd(self.xi[a], _mm256_loadu_pd(self.xs[a].add(at)));
+                if wraps {
+                    // PeriodicBox::image1, lane by lane: (dx − up) + down.
+                    let up = _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, self.half), self.l);
+                    let down = _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d, self.neg_half), self.l);
+                    d = _mm256_add_pd(_mm256_sub_pd(d, up), down);
+                }
+                r2 = _mm256_add_pd(r2, _mm256_mul_pd(d, d));
+            }
+            let rj = _mm256_loadu_pd(self.rs.add(at));
+            let c = _mm256_add_pd(_mm256_add_pd(self.ri, rj), self.skin);
+            let close = _mm256_cmp_pd::<_CMP_LT_OQ>(r2, _mm256_mul_pd(c, c));
+            let m = (_mm256_movemask_pd(close) & keep) as usize;
+            // A row of COMPRESS is four u32, the 16 bytes loaded.
+            let lanes = _mm_loadu_si128(COMPRESS[m].as_ptr().cast());
+            let j = _mm_add_epi32(_mm_set1_epi32(at as i32), lanes);
+            _mm_storeu_si128(self.out.add(*k).cast(), j);
+            *k += m.count_ones() as usize;
+        }
+    }
+}
+
 /// `f` of each item, then `GROUP` zeros. Generic rather than through a `dyn Fn`, which cost a
-/// call per element (callgrind: a fifth of a d = 2 list build's instructions).
+/// call per element.
 fn padded<T: Sync>(items: &[T], f: impl Fn(&T) -> f64 + Sync + Send) -> Vec<f64> {
     let mut v = Vec::with_capacity(items.len() + GROUP);
     v.par_extend(items.par_iter().map(f));
@@ -164,15 +195,21 @@ mod tests {
     use crate::rng::{uniform, Purpose};
 
     /// The vector scan keeps the same candidates as the list build's scalar scan, in and
-    /// across the box edge, for runs of every length from empty to a few groups.
+    /// across the box edge, for runs of every length from empty to a few groups, in d = 2
+    /// and d = 3.
     #[test]
     fn avx2_scan_keeps_what_the_scalar_scan_keeps() {
-        let n = 200;
-        let bx = PeriodicBox::<3>::new(12.0);
-        let pos: Vec<[f64; 3]> = (0..n)
+        keeps_what_the_scalar_scan_keeps::<2>();
+        keeps_what_the_scalar_scan_keeps::<3>();
+    }
+
+    fn keeps_what_the_scalar_scan_keeps<const D: usize>() {
+        let (n, side) = (200, 12.0);
+        let bx = PeriodicBox::<D>::new(side);
+        let pos: Vec<[f64; D]> = (0..n)
             .map(|i| {
                 std::array::from_fn(|a| {
-                    12.0 * uniform(7, Purpose::InitialPosition, 0, (3 * i + a) as u64)
+                    side * uniform(7, Purpose::InitialPosition, 0, (D * i + a) as u64)
                 })
             })
             .collect();
@@ -191,12 +228,15 @@ mod tests {
                 let (wrapped, plain) = (start..start + len, start + len / 2..start + len);
                 let runs = [(wrapped.clone(), true), (plain.clone(), false)];
                 let ka = lanes.scan(&bx, i, &runs, &mut a);
-                let kb = scan_run::<3, _, true>(&bx, &pos, &cut, i, wrapped, &mut b);
-                let kb = kb + scan_run::<3, _, false>(&bx, &pos, &cut, i, plain, &mut b[kb..]);
-                assert_eq!(a[..ka], b[..kb], "i {i} runs {runs:?}");
+                let kb = scan_run::<D, _, true>(&bx, &pos, &cut, i, wrapped, &mut b);
+                let kb = kb + scan_run::<D, _, false>(&bx, &pos, &cut, i, plain, &mut b[kb..]);
+                assert_eq!(a[..ka], b[..kb], "d {D} i {i} runs {runs:?}");
                 kept += ka;
             }
         }
-        assert!(kept > 100, "the test keeps some candidates: {kept}");
+        assert!(
+            kept > 100,
+            "the test keeps some candidates in d = {D}: {kept}"
+        );
     }
 }
