@@ -125,12 +125,19 @@ impl<const D: usize> VerletList<D> {
                 Tiles::single(n)
             };
             let (items, slot) = (&items, &slot);
-            // Runs of consecutive particles: their distance tests go four at a time where the
-            // build has AVX2 (in d = 2 too, where a run holds only about 3 to 7 candidates:
-            // with the bounds checked per run rather than per group the vector scan still
-            // takes 10 % fewer instructions for the whole build than the scalar one).
+            // Runs of consecutive particles in d = 3: their distance tests go four at a time
+            // where the build has AVX2. In d = 2 the same vector scan takes 10 % fewer
+            // instructions for the whole build (callgrind), but the copy it needs (three arrays
+            // of N + 4 values, just above glibc's mmap threshold at N = 2^14) comes back as
+            // fresh pages at every rebuild: 52 minor faults a rebuild at 2^14, and the
+            // simulator's rebuild was 6 % slower there on one thread, and no faster on two or
+            // at 2^16; so d = 2 keeps the scalar scan.
             let avx2 = cfg!(all(target_arch = "x86_64", target_feature = "avx2"));
-            let lanes = if sorted && avx2 { cut.lanes(pos) } else { None };
+            let lanes = if sorted && D == 3 && avx2 {
+                cut.lanes(pos)
+            } else {
+                None
+            };
             let lanes = lanes.as_ref();
             let rows = (0..chunks)
                 .into_par_iter()
