@@ -4,12 +4,15 @@
 //! more than half the skin or a third of it), and what the two largest would add up to among
 //! neighbours only (the largest sum over the particles of a 3^d block of coarse cells, cells at
 //! least 2·R_max + 2·max|d| wide, so that any two particles that can have come into contact are
-//! in one block): `cargo run --release --example rebuild_triggers -- N THREADS STEPS [DIM]`
-//! (DIM 2: φ = 0.9, DIM 3: φ = 0.7).
+//! in one block); and what a call of `VerletList::covers_contacts` (does any pair outside the
+//! list touch?) costs, timed after every step without a rebuild:
+//! `cargo run --release --example rebuild_triggers -- N THREADS STEPS [DIM]` (DIM 2: φ = 0.9,
+//! DIM 3: φ = 0.7).
 mod common;
 
 use common::{arg, peer_state};
 use softjam_sim::System;
+use std::time::Instant;
 
 fn main() -> Result<(), common::Error> {
     let (n, threads, steps) = (arg(1, 16384)?, arg(2, 1)?, arg(3, 500)?);
@@ -38,11 +41,18 @@ fn triggers<const D: usize>(mut sys: System<D>, steps: usize) -> Result<(), comm
     // Positions in identity order (frames are), at the last rebuild seen.
     let mut build: Option<Vec<[f64; D]>> = None;
     let mut ratios = Vec::new();
+    let (mut check_us, mut covered) = (Vec::new(), 0);
     println!("step  top-two sum  among neighbours  mean |d|  > skin/2  > skin/3");
     for s in 0..steps {
         let before = sys.rebuilds();
         sys.forces_and_advance(0.05)?;
         if sys.rebuilds() == before {
+            let t = Instant::now();
+            let c = sys
+                .list()
+                .covers_contacts(sys.positions(), sys.radii(), sys.box_(), 0.0);
+            check_us.push(t.elapsed().as_secs_f64() * 1e6);
+            covered += usize::from(c);
             continue;
         }
         // A rebuild re-sorts the particles but does not move them: these are the positions
@@ -101,6 +111,13 @@ fn triggers<const D: usize>(mut sys: System<D>, steps: usize) -> Result<(), comm
             ratios.push(local / (all[0] + all[1]));
         }
         build = Some(now);
+    }
+    check_us.sort_by(f64::total_cmp);
+    if let Some(m) = check_us.get(check_us.len() / 2) {
+        println!(
+            "covers_contacts after {} steps without a rebuild: median {m:.1} us, covered {covered}",
+            check_us.len()
+        );
     }
     ratios.sort_by(f64::total_cmp);
     if let (Some(lo), Some(hi)) = (ratios.first(), ratios.last()) {

@@ -313,6 +313,8 @@ impl<const D: usize> VerletList<D> {
         drop(rows);
         self.tiles = tiles;
         self.incoming = OnceLock::new();
+        self.build_cells = OnceLock::new();
+        self.from_radii = cut.radii().is_some();
         crate::reset_exact(&mut self.x_build, n);
         self.x_build.par_extend(pos.par_iter().copied());
         self.cutoff = cutoff;

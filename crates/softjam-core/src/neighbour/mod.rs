@@ -22,6 +22,7 @@ pub enum NeighbourError {
 }
 
 mod build;
+mod cover;
 mod grid;
 mod lanes;
 mod query;
@@ -50,6 +51,11 @@ pub struct VerletList<const D: usize> {
     /// second in, made on first use; the simulator never needs it.
     incoming: OnceLock<Incoming>,
     x_build: Vec<Vector<D>>,
+    /// Whether the pairs were chosen by the radii ([`Self::build`], [`Self::build_sorted`]).
+    from_radii: bool,
+    /// For [`Self::covers_contacts`]: where each cell's particles began at the build, made on
+    /// first use (empty when the build was not in cell order).
+    build_cells: OnceLock<Vec<u32>>,
     /// No pair of the list was farther apart than this at its build.
     cutoff: f64,
     builds: u64,
@@ -189,7 +195,8 @@ impl<const D: usize> VerletList<D> {
         let inc = self
             .incoming
             .get()
-            .map_or(0, |c| c.start.capacity() + c.holders.capacity());
+            .map_or(0, |c| c.start.capacity() + c.holders.capacity())
+            + self.build_cells.get().map_or(0, Vec::capacity);
         4 * (self.hstart.capacity() + self.half.capacity() + self.half_first.capacity() + inc)
             + 8 * self.inv_diameters.capacity()
             + self.tiles.bytes()
