@@ -97,13 +97,13 @@ impl<const D: usize> VerletList<D> {
             let (keys, own_start, items, sorted) = match sort {
                 Some(_) => (Vec::new(), Vec::new(), Vec::new(), true),
                 None => {
-                    let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
-                    if keys.par_windows(2).all(|w| w[0] <= w[1]) {
-                        let start = grid.cell_starts(&keys);
-                        (keys, start, Vec::new(), true)
-                    } else {
-                        let (start, items) = grid.counting_sort(&keys);
-                        (keys, start, items, false)
+                    let keys = grid.keys(pos);
+                    match grid.sorted_cell_starts(&keys) {
+                        Some(start) => (keys, start, Vec::new(), true),
+                        None => {
+                            let (start, items) = grid.counting_sort(&keys);
+                            (keys, start, items, false)
+                        }
                     }
                 }
             };

@@ -6,7 +6,6 @@
 //! past the criterion, cost about as much as the rebuilds saved (docs/performance.md); that
 //! scan belongs in the sweep, which works out every displacement already.
 
-use super::grid::key_starts;
 use super::{Grid, VerletList, CHUNK};
 use crate::{dot, PeriodicBox, Vector};
 use rayon::prelude::*;
@@ -46,12 +45,8 @@ impl<const D: usize> VerletList<D> {
             return false;
         }
         let cell_start = self.build_cells.get_or_init(|| {
-            let keys: Vec<u32> = self.x_build.par_iter().map(|x| grid.cell_of(x)).collect();
-            if keys.par_windows(2).all(|w| w[0] <= w[1]) {
-                key_starts(&keys, grid.cells())
-            } else {
-                Vec::new()
-            }
+            grid.sorted_cell_starts(&grid.keys(&self.x_build))
+                .unwrap_or_default()
         });
         if cell_start.len() != grid.cells() + 1 {
             return false;

@@ -25,7 +25,7 @@ pub struct CellSort {
 /// The cell order of `pos` for cells of side ≥ `r_cut` (see [`CellSort`]).
 pub fn cell_sort<const D: usize>(pos: &[Vector<D>], bx: &PeriodicBox<D>, r_cut: f64) -> CellSort {
     let grid = Grid::new(bx, r_cut);
-    let keys: Vec<u32> = pos.par_iter().map(|x| grid.cell_of(x)).collect();
+    let keys = grid.keys(pos);
     let (order, cell_start) = stable_order(&keys, grid.cells());
     CellSort {
         order,
@@ -168,6 +168,18 @@ impl<const D: usize> Grid<D> {
     /// Start offsets per cell: where each cell's particles begin once sorted by cell.
     pub(super) fn cell_starts(&self, keys: &[u32]) -> Vec<u32> {
         key_starts(keys, self.cells())
+    }
+
+    /// The cell of every position, in parallel.
+    pub(super) fn keys(&self, pos: &[Vector<D>]) -> Vec<u32> {
+        pos.par_iter().map(|x| self.cell_of(x)).collect()
+    }
+
+    /// [`Self::cell_starts`] when `keys` are already in cell order; None otherwise.
+    pub(super) fn sorted_cell_starts(&self, keys: &[u32]) -> Option<Vec<u32>> {
+        keys.par_windows(2)
+            .all(|w| w[0] <= w[1])
+            .then(|| self.cell_starts(keys))
     }
 
     /// Returns (start offsets per cell, particle indices grouped by cell in index order).
