@@ -5,12 +5,15 @@
 //! neighbours only (the largest sum over the particles of a 3^d block of coarse cells, cells at
 //! least 2·R_max + 2·max|d| wide, so that any two particles that can have come into contact are
 //! in one block); and what a call of `VerletList::covers_contacts` (does any pair outside the
-//! list touch?) costs, timed after every step without a rebuild:
+//! list touch?) costs, timed after every step without a rebuild, given the block record the
+//! sweep keeps (worked out here outside the timing), with how often the simulator kept its
+//! list past the criterion:
 //! `cargo run --release --example rebuild_triggers -- N THREADS STEPS [DIM]` (DIM 2: φ = 0.9,
 //! DIM 3: φ = 0.7).
 mod common;
 
 use common::{arg, peer_state};
+use softjam_core::neighbour::block_tops;
 use softjam_sim::System;
 use std::time::Instant;
 
@@ -47,10 +50,10 @@ fn triggers<const D: usize>(mut sys: System<D>, steps: usize) -> Result<(), comm
         let before = sys.rebuilds();
         sys.forces_and_advance(0.05)?;
         if sys.rebuilds() == before {
+            let list = sys.list();
+            let tops = block_tops(sys.positions(), list.build_positions(), sys.box_());
             let t = Instant::now();
-            let c = sys
-                .list()
-                .covers_contacts(sys.positions(), sys.radii(), sys.box_(), 0.0);
+            let c = list.covers_contacts(sys.positions(), sys.radii(), sys.box_(), 0.0, &tops);
             check_us.push(t.elapsed().as_secs_f64() * 1e6);
             covered += usize::from(c);
             continue;
@@ -114,9 +117,14 @@ fn triggers<const D: usize>(mut sys: System<D>, steps: usize) -> Result<(), comm
     }
     check_us.sort_by(f64::total_cmp);
     if let Some(m) = check_us.get(check_us.len() / 2) {
+        let p90 = check_us[check_us.len() * 9 / 10];
+        let sum: f64 = check_us.iter().sum();
         println!(
-            "covers_contacts after {} steps without a rebuild: median {m:.1} us, covered {covered}",
-            check_us.len()
+            "covers_contacts after {} steps without a rebuild: median {m:.1} us, 90th \
+             percentile {p90:.1} us, sum {sum:.0} us, covered {covered}; lists kept past the \
+             criterion {}",
+            check_us.len(),
+            sys.kept_past_skin()
         );
     }
     ratios.sort_by(f64::total_cmp);

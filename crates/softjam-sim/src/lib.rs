@@ -24,11 +24,12 @@ pub use schedule::Schedule;
 /// configuration produce different bits, so that caches keyed on the configuration (the
 /// pipeline's) rerun it. None for the first revision, which older keys were made without.
 /// RKC 2: the stage count from the power-iteration estimate of ρ instead of the Gershgorin
-/// bound alone.
+/// bound alone. Euler 2 and RKC 3: the neighbour list kept past the displacement criterion
+/// while no pair outside it touches (fewer rebuilds, so sums in another order).
 pub fn numerics_revision(integrator: IntegratorKind) -> Option<&'static str> {
     match integrator {
-        IntegratorKind::Euler => None,
-        IntegratorKind::Rkc => Some("rkc-2"),
+        IntegratorKind::Euler => Some("euler-2"),
+        IntegratorKind::Rkc => Some("rkc-3"),
     }
 }
 pub use system::System;

@@ -2,7 +2,8 @@
 
 use rayon::prelude::*;
 use softjam_core::fields::{
-    euler_move, force_pass, force_pass_and_move, ForceSums, Move, Moved, PairScratch, CHUNK,
+    euler_move, fast_blocks, force_pass, force_pass_and_move, moved_and_fast, ForceSums, Move,
+    Moved, PairScratch, CHUNK, FAST_BLOCK,
 };
 use softjam_core::neighbour::cell_sort;
 use softjam_core::neighbour::RadiusQuery;
@@ -34,6 +35,12 @@ pub struct System<const D: usize> {
     /// The DPD drag, when the run uses it ([`Self::set_drag`]); `forces` then holds the
     /// velocities it gives, which is what the integrators move the particles by.
     pub(crate) dpd: Option<Box<Drag<D>>>,
+    /// Per block of particles the largest squared displacement since the list's build, as the
+    /// last sweep left it ([`softjam_core::fields::moved_and_fast`]): where
+    /// [`Self::rebuild_if`] finds the fast particles.
+    pub(crate) tops: Vec<f64>,
+    /// Decisions past the displacement criterion that kept the list (in this process).
+    pub(crate) kept: u64,
 }
 
 impl<const D: usize> Drag<D> {
@@ -95,6 +102,8 @@ impl<const D: usize> System<D> {
             stages: Default::default(),
             evaluations: 0,
             dpd: None,
+            tops: vec![0.0; fast_blocks(n)],
+            kept: 0,
         };
         s.rebuild()?;
         s.compute_forces();
@@ -353,6 +362,7 @@ impl<const D: usize> System<D> {
                 dt,
                 images: &mut self.img,
                 build_positions: self.list.build_positions(),
+                tops: &mut self.tops,
             },
             &self.radii,
             &self.list,
@@ -377,21 +387,20 @@ impl<const D: usize> System<D> {
             .par_chunks_mut(CHUNK)
             .zip(self.img.par_chunks_mut(CHUNK))
             .zip(self.forces.par_chunks(CHUNK))
+            .zip(self.tops.par_chunks_mut(CHUNK / FAST_BLOCK))
             .enumerate()
-            .map(|(c, ((xs, ims), fs))| {
-                let mut m = Moved::default();
-                for (k, ((x, im), f)) in xs.iter_mut().zip(ims.iter_mut()).zip(fs).enumerate() {
+            .map(|(c, (((xs, ims), fs), tops))| {
+                moved_and_fast(tops, xs.len(), |k| {
                     let i = c * CHUNK + k;
                     let mut step = [0.0; D];
                     for a in 0..D {
-                        step[a] = dt * f[a];
+                        step[a] = dt * fs[k][a];
                     }
                     if let Some(n) = noise {
                         add_noise::<D>(&mut step, amp, n, ids[i]);
                     }
-                    m.push(euler_move(&bx, x, im, &step, &x_build[i]));
-                }
-                m
+                    euler_move(&bx, &mut xs[k], &mut ims[k], &step, &x_build[i])
+                })
             })
             .reduce(Moved::default, Moved::merge);
         self.rebuild_if(moved)
@@ -401,12 +410,32 @@ impl<const D: usize> System<D> {
     /// list ([`Moved::exceeds`]), or with a DPD drag that reaches `range` beyond contact, a pair
     /// within that reach: a pair out of the list was at least D + skin apart at the build, so
     /// it stays beyond D + range while the two largest displacements add up to skin − range.
+    /// Past that bound the list is kept while no pair outside it is actually that close
+    /// ([`VerletList::covers_contacts`], from the sweep's record of fast particles): about half the
+    /// rebuilds of a quench are set off by one or two fast particles far from any contact.
     pub(crate) fn rebuild_if(&mut self, moved: Moved) -> Result<(), NeighbourError> {
-        let reach = self.dpd.as_ref().map_or(0.0, |d| d.params.range);
+        let reach = self.reach();
         if moved.exceeds(self.list.skin() - reach) {
-            self.rebuild()?;
+            let (p, r, b) = (&self.pos, &self.radii, &self.bx);
+            if self.list.covers_contacts(p, r, b, reach, &self.tops) {
+                self.kept += 1;
+            } else {
+                self.rebuild()?;
+            }
         }
         Ok(())
+    }
+
+    /// How far beyond contact the drag reaches (0 for the solvent drag): the list must hold
+    /// every pair that close.
+    pub(crate) fn reach(&self) -> f64 {
+        self.dpd.as_ref().map_or(0.0, |d| d.params.range)
+    }
+
+    /// How many times a list was kept past the displacement criterion because no pair outside
+    /// it was in contact ([`Self::rebuild_if`]), in this process.
+    pub fn kept_past_skin(&self) -> u64 {
+        self.kept
     }
 
     /// The configuration in identity order, with the velocities (v_i = F_i for solvent drag).
@@ -520,6 +549,8 @@ impl<const D: usize> System<D> {
             stages: Default::default(),
             evaluations: 0,
             dpd: None,
+            tops: vec![0.0; fast_blocks(n)],
+            kept: 0,
         };
         if c.probe.len() == n {
             s.stages.probe = c.probe.clone();

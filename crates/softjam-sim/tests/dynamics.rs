@@ -368,6 +368,15 @@ fn list_keeps_every_contact<const D: usize>(n: usize, phi: f64) {
         assert!(e.is_finite());
     }
     assert!(s.rebuilds() > 5, "the test should cross list rebuilds");
+    eprintln!(
+        "d {D} rebuilds {} kept {}",
+        s.rebuilds(),
+        s.kept_past_skin()
+    );
+    assert!(
+        s.kept_past_skin() > 5,
+        "the test should keep lists past the displacement criterion"
+    );
 }
 
 #[test]

@@ -14,6 +14,40 @@ use slot::Slot;
 /// chunk and added in chunk order, so reductions do not depend on the number of threads.
 pub const CHUNK: usize = 1024;
 
+/// Particles per block of the sweeps' record of displacements ([`moved_and_fast`]): block b
+/// is particles FAST_BLOCK·b up to FAST_BLOCK·(b + 1). A divisor of [`CHUNK`], so a chunk's
+/// blocks are its own.
+pub const FAST_BLOCK: usize = 16;
+
+/// The number of blocks of the displacement record of `n` particles ([`FAST_BLOCK`]).
+pub fn fast_blocks(n: usize) -> usize {
+    n.div_ceil(FAST_BLOCK)
+}
+
+/// `f(q)` for each particle q of a chunk of `len`, in order, each giving the particle's squared
+/// displacement since the build: returns the chunk's [`Moved`] and writes into `tops` each
+/// block's largest, so that `VerletList::covers_contacts` finds the few fast particles in the
+/// blocks that hold one instead of in a pass over all particles (which cost about as much as
+/// the rebuilds it saved). Block by block, the block's largest in a register and stored once:
+/// a store per particle, or a bit per fast particle, made the fused Euler step 8 % slower at
+/// N = 2¹⁴ (`--example step_times`).
+#[inline(always)]
+pub fn moved_and_fast(tops: &mut [f64], len: usize, mut f: impl FnMut(usize) -> f64) -> Moved {
+    debug_assert_eq!(tops.len(), fast_blocks(len));
+    let mut m = Moved::default();
+    for (b, top) in tops.iter_mut().enumerate() {
+        let lo = b * FAST_BLOCK;
+        let mut bt = 0.0f64;
+        for q in lo..(lo + FAST_BLOCK).min(len) {
+            let d2 = f(q);
+            m.push(d2);
+            bt = crate::max(bt, d2);
+        }
+        *top = bt;
+    }
+    m
+}
+
 /// Whole-system sums from one force pass.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct ForceSums {
@@ -280,23 +314,27 @@ pub fn take_chunk<const D: usize>(
 
 /// Chunk `c`'s forces out of `scratch` one particle at a time, `f(k, F)` for the k-th particle
 /// of the chunk, leaving those entries zero: for a caller that uses each force once and needs
-/// no copy of it (an intermediate stage of a multi-stage step) nor the sums.
+/// no copy of it (an intermediate stage of a multi-stage step) nor the sums. Each `f` moves
+/// its particle and gives its squared displacement since the build, which come back as the
+/// chunk's [`Moved`] and its blocks' largest ([`moved_and_fast`]).
 #[inline(always)]
 pub fn take_each<const D: usize>(
     scratch: &PairScratch<D>,
     c: usize,
     len: usize,
-    mut f: impl FnMut(usize, &Vector<D>),
-) {
+    tops: &mut [f64],
+    mut f: impl FnMut(usize, &Vector<D>) -> f64,
+) -> Moved {
     let _mine = scratch.taken[c]
         .lock()
         .expect("a chunk's forces taken whole");
-    for (k, a) in scratch.acc[c * CHUNK..c * CHUNK + len].iter().enumerate() {
+    let acc = &scratch.acc[c * CHUNK..c * CHUNK + len];
+    moved_and_fast(tops, len, |k| {
         // SAFETY: under the chunk's lock, and no pass runs while `scratch` is shared.
         #[allow(unsafe_code)]
-        let v = unsafe { a.take() };
-        f(k, &v);
-    }
+        let v = unsafe { acc[k].take() };
+        f(k, &v)
+    })
 }
 
 /// The system sums of a pass from its pair totals and its chunks' sums in chunk order.
@@ -345,6 +383,9 @@ pub struct Move<'a, const D: usize> {
     pub dt: f64,
     pub images: &'a mut [[i32; D]],
     pub build_positions: &'a [Vector<D>],
+    /// Each block's largest squared displacement, written ([`moved_and_fast`]); [`fast_blocks`]
+    /// long.
+    pub tops: &'a mut [f64],
 }
 
 /// [`force_pass`], then in the same sweep over the particles the Euler step x ← x + Δt·F
@@ -365,9 +406,18 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
     scratch: &mut PairScratch<D>,
 ) -> (ForceSums, Moved) {
     let dt = mv.dt;
-    type Pieces<'a, const D: usize> =
-        (&'a mut [Vector<D>], &'a mut [Vector<D>], &'a mut [[i32; D]]);
+    type Pieces<'a, const D: usize> = (
+        &'a mut [Vector<D>],
+        &'a mut [Vector<D>],
+        &'a mut [[i32; D]],
+        &'a mut [f64],
+    );
     let n = pos.len();
+    assert_eq!(
+        mv.tops.len(),
+        fast_blocks(n),
+        "one top per FAST_BLOCK particles"
+    );
     // The moves run in the pair pass's parallel region, while the pairs may still be reading
     // the old positions: the new ones go into a second buffer, swapped in at the end.
     let mut spare = std::mem::take(&mut scratch.spare);
@@ -380,41 +430,55 @@ pub fn force_pass_and_move<const D: usize, P: PairPotential>(
         .chunks_mut(CHUNK)
         .zip(spare.chunks_mut(CHUNK))
         .zip(mv.images.chunks_mut(CHUNK))
-        .map(|((f, x), im)| Mutex::new((f, x, im)))
+        .zip(mv.tops.chunks_mut(CHUNK / FAST_BLOCK))
+        .map(|(((f, x), im), b)| Mutex::new((f, x, im, b)))
         .collect();
     let particle_sums: Vec<OnceLock<ParticleSums>> =
         chunks.iter().map(|_| OnceLock::new()).collect();
     let xb = mv.build_positions;
     let sweep = |c: usize, acc: &[Slot<D>]| {
         let mut guard = chunks[c].lock().expect("one claim per chunk");
-        let (out, xs, ims) = &mut *guard;
+        let (out, xs, ims, tops) = &mut *guard;
         // One pass: take the force, its sums (in particle order, as `take_forces` and
         // `force_sums` add them) and the move, while the particle is in registers.
         let (mut change2, mut f2sum, mut f2max) = (0.0f64, 0.0f64, 0.0f64);
         let mut m = Moved::default();
         let at = c * CHUNK;
         let len = out.len();
-        let rows = (out.iter_mut().zip(xs.iter_mut()).zip(ims.iter_mut())).zip(
-            acc[at..at + len]
-                .iter()
-                .zip(&old[at..at + len])
-                .zip(&xb[at..at + len]),
-        );
-        for (((o, x), im), ((a, x0), b)) in rows {
-            // The force in registers: read back from `out`, the 8-byte stores just made would
-            // be loaded as one 16-byte vector, which the CPU cannot forward from its store
-            // buffer (perf: 38 % of the sweep stalled on that load at d = 3).
-            // SAFETY: the sweep runs once per chunk, after every tile phase (pair_pass), and
-            // reads only its own chunk's slots.
-            #[allow(unsafe_code)]
-            let (f, d2) = unsafe { take_new_force(a, o) };
-            *o = f;
-            change2 = crate::max(change2, d2);
-            let step: Vector<D> = std::array::from_fn(|c| dt * f[c]);
-            let f2 = crate::dot(&f, &f);
-            f2sum += f2;
-            f2max = crate::max(f2max, f2);
-            m.push(euler_step(bx, x0, x, im, &step, b));
+        let blocks = (out.chunks_mut(FAST_BLOCK))
+            .zip(xs.chunks_mut(FAST_BLOCK))
+            .zip(ims.chunks_mut(FAST_BLOCK))
+            .zip(
+                acc[at..at + len]
+                    .chunks(FAST_BLOCK)
+                    .zip(old[at..at + len].chunks(FAST_BLOCK))
+                    .zip(xb[at..at + len].chunks(FAST_BLOCK)),
+            )
+            .zip(tops.iter_mut());
+        for ((((out, xs), ims), ((acc, old), xb)), top) in blocks {
+            // Block by block, as [`moved_and_fast`].
+            let mut bt = 0.0f64;
+            let rows = (out.iter_mut().zip(xs.iter_mut()).zip(ims.iter_mut()))
+                .zip(acc.iter().zip(old).zip(xb));
+            for (((o, x), im), ((a, x0), b)) in rows {
+                // The force in registers: read back from `out`, the 8-byte stores just made
+                // would be loaded as one 16-byte vector, which the CPU cannot forward from its
+                // store buffer (perf: 38 % of the sweep stalled on that load at d = 3).
+                // SAFETY: the sweep runs once per chunk, after every tile phase (pair_pass),
+                // and reads only its own chunk's slots.
+                #[allow(unsafe_code)]
+                let (f, d2) = unsafe { take_new_force(a, o) };
+                *o = f;
+                change2 = crate::max(change2, d2);
+                let step: Vector<D> = std::array::from_fn(|c| dt * f[c]);
+                let f2 = crate::dot(&f, &f);
+                f2sum += f2;
+                f2max = crate::max(f2max, f2);
+                let r2 = euler_step(bx, x0, x, im, &step, b);
+                m.push(r2);
+                bt = crate::max(bt, r2);
+            }
+            *top = bt;
         }
         let _ = particle_sums[c].set((f2sum, f2max, change2, m));
     };

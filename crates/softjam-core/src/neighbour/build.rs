@@ -66,6 +66,7 @@ impl<const D: usize> VerletList<D> {
         // The old build's 1/D_ij go first, so the build's transient buffers take their place
         // instead of adding to the peak (the force pass's other caches went before the sort).
         self.inv_diameters = Vec::new();
+        self.build_cells.clear();
         let n = pos.len();
         assert!(n < u32::MAX as usize, "fewer than 2^32 particles");
         let grid = Grid::new(bx, cutoff);
@@ -109,6 +110,11 @@ impl<const D: usize> VerletList<D> {
             };
             let cell_start: &[u32] = sort.map_or(&own_start, |s| &s.cell_start);
             debug_assert_eq!(cell_start.len(), grid.cells() + 1);
+            if sorted {
+                // Kept for `covers_contacts`, in the capacity of the last build's (made fresh
+                // at every build, they came back as new pages: ten more faults a rebuild).
+                self.build_cells.extend_from_slice(cell_start);
+            }
             // Where each particle sits in its cell's item list: pairs inside a cell go to the
             // earlier item, pairs with a forward cell to the particle of this cell.
             let mut slot = Vec::new();
@@ -313,7 +319,6 @@ impl<const D: usize> VerletList<D> {
         drop(rows);
         self.tiles = tiles;
         self.incoming = OnceLock::new();
-        self.build_cells = OnceLock::new();
         self.from_radii = cut.radii().is_some();
         crate::reset_exact(&mut self.x_build, n);
         self.x_build.par_extend(pos.par_iter().copied());

@@ -1,18 +1,48 @@
 //! Whether a list whose displacement criterion has tripped still holds every contact: at the
 //! protocol's rebuilds one to four particles have moved more than half the skin while the mean
 //! displacement is a tenth of it, so most of them are set off by pairs that are nowhere near
-//! touching. `System` does not ask it yet: wired into its rebuild decision it halved the
-//! rebuilds of the peer protocol's window, but the scan for the fast particles, at every step
-//! past the criterion, cost about as much as the rebuilds saved (docs/performance.md); that
-//! scan belongs in the sweep, which works out every displacement already.
+//! touching. The sweep that moved the particles records each block's largest displacement, so
+//! a check costs a pass over those and the blocks that hold a fast particle, and a look around
+//! each fast particle.
 
-use super::{Grid, VerletList, CHUNK};
+use super::{Grid, VerletList};
+use crate::fields::{fast_blocks, FAST_BLOCK};
 use crate::{dot, PeriodicBox, Vector};
-use rayon::prelude::*;
+
+/// Each block's largest squared displacement of `pos` from `x_build` (the record the sweeps
+/// write, [`crate::fields::moved_and_fast`]), worked out in one pass: for tests and tools.
+pub fn block_tops<const D: usize>(
+    pos: &[Vector<D>],
+    x_build: &[Vector<D>],
+    bx: &PeriodicBox<D>,
+) -> Vec<f64> {
+    let mut tops = vec![0.0; fast_blocks(pos.len())];
+    for (i, (x, x0)) in pos.iter().zip(x_build).enumerate() {
+        let d = bx.delta(x, x0);
+        let t = &mut tops[i / FAST_BLOCK];
+        *t = crate::max(*t, dot(&d, &d));
+    }
+    tops
+}
 
 impl<const D: usize> VerletList<D> {
+    /// The squared displacement up to which [`Self::covers_contacts`] with this `reach` counts a
+    /// particle as slow: h² for h = (skin − reach)/2, taken a part in 10⁹ short so that
+    /// rounding in a displacement cannot call a particle slow that is not (0 where the skin
+    /// does not exceed the reach).
+    pub fn slow2(&self, reach: f64) -> f64 {
+        let h = 0.5 * (self.skin - reach) * (1.0 - 1e-9);
+        if h > 0.0 {
+            h * h
+        } else {
+            0.0
+        }
+    }
+
     /// Whether every pair closer than R_i + R_j + `reach` at `pos` is in the list, where that
-    /// can be told cheaply; false where it cannot (then the caller rebuilds).
+    /// can be told cheaply; false where it cannot (then the caller rebuilds). `tops` holds
+    /// each block's largest squared displacement since the build ([`block_tops`], or the sweep
+    /// that moved them).
     ///
     /// A particle that has moved at most h = (skin − reach)/2 since the build is slow. A pair
     /// outside the list was at least R_i + R_j + skin apart at the build, so two slow particles
@@ -32,67 +62,56 @@ impl<const D: usize> VerletList<D> {
         radii: &[f64],
         bx: &PeriodicBox<D>,
         reach: f64,
+        tops: &[f64],
     ) -> bool {
         let n = pos.len();
         if n == 0 || self.x_build.len() != n || radii.len() != n {
             return false;
         }
-        if !self.from_radii {
+        let slow2 = self.slow2(reach);
+        if !self.from_radii || tops.len() != fast_blocks(n) || slow2 == 0.0 {
             return false;
+        }
+        let most = (n / 64).min(256);
+        let x_build = &self.x_build;
+        // A particle that moved farther than skin − reach could meet another fast one whose
+        // build cell is not next to it: not told, so not covered (NaN neither).
+        let far = self.skin - reach;
+        // Each block that holds a fast particle holds at least one: too many blocks is too
+        // many particles, told from the record alone (how most lists end).
+        if tops.iter().filter(|&&t| t > slow2).count() > most {
+            return false;
+        }
+        // The fast particles with their displacements.
+        let mut ids: Vec<(usize, f64)> = Vec::new();
+        for (b, &top) in tops.iter().enumerate() {
+            if top <= slow2 {
+                continue;
+            }
+            if !(top <= far * far) {
+                return false;
+            }
+            for i in b * FAST_BLOCK..((b + 1) * FAST_BLOCK).min(n) {
+                let d = bx.delta(&pos[i], &x_build[i]);
+                let d2 = dot(&d, &d);
+                // NaN counts as fast (and then fails the far test above for its block).
+                if !(d2 <= slow2) {
+                    ids.push((i, d2.sqrt()));
+                }
+            }
+            if ids.len() > most {
+                return false;
+            }
+        }
+        if ids.is_empty() {
+            return true;
         }
         let grid = Grid::new(bx, self.cutoff);
         if grid.nc < 3 {
             return false;
         }
-        let cell_start = self.build_cells.get_or_init(|| {
-            grid.sorted_cell_starts(&grid.keys(&self.x_build))
-                .unwrap_or_default()
-        });
+        let cell_start = &self.build_cells;
         if cell_start.len() != grid.cells() + 1 {
-            return false;
-        }
-        let h = 0.5 * (self.skin - reach);
-        if !(h > 0.0) {
-            return false;
-        }
-        let h2 = h * h;
-        let x_build = &self.x_build;
-        let fast = pos
-            .par_chunks(CHUNK)
-            .zip(x_build.par_chunks(CHUNK))
-            .enumerate()
-            .map(|(c, (xs, x0s))| {
-                // The squared displacements of a block first, in a loop without branches that
-                // can go to vectors; then the rare ones past h picked out.
-                let mut f = Vec::new();
-                let mut d2 = [0.0f64; 64];
-                let mut top = 0.0f64;
-                for (b, (xb, x0b)) in xs.chunks(64).zip(x0s.chunks(64)).enumerate() {
-                    for ((r, x), x0) in d2.iter_mut().zip(xb).zip(x0b) {
-                        let d = bx.delta(x, x0);
-                        *r = dot(&d, &d);
-                    }
-                    for (k, &r) in d2[..xb.len()].iter().enumerate() {
-                        top = crate::max(top, r);
-                        if r > h2 {
-                            f.push((c * CHUNK + b * 64 + k) as u32);
-                        }
-                    }
-                }
-                (f, top)
-            })
-            .reduce(
-                || (Vec::new(), 0.0),
-                |mut a, b| {
-                    a.0.extend(b.0);
-                    (a.0, crate::max(a.1, b.1))
-                },
-            );
-        let (fast, top) = fast;
-        // A particle that moved farther than skin − reach could meet another fast one whose
-        // build cell is not next to it: not told, so not covered.
-        let far = self.skin - reach;
-        if fast.len() > (n / 64).min(256) || top.is_nan() || top > far * far {
             return false;
         }
         let skin = self.skin;
@@ -108,20 +127,46 @@ impl<const D: usize> VerletList<D> {
             let c = radii[i] + radii[j] + reach;
             dot(&d, &d) < c * c && !listed(i, j)
         };
+        // A pair out of the list can touch only if its two displacements add up to more than
+        // skin − reach (less a part in 10⁹ for rounding); a candidate's displacement is at
+        // most its block's largest, so most candidates, and most cells, are passed over on a
+        // load or two.
+        let gap = far * (1.0 - 1e-9);
         let nc = grid.nc;
-        for &i in &fast {
-            let i = i as usize;
+        for &(i, a) in &ids {
             let cc = grid.coords(&pos[i]);
+            // The three cells along each axis, wrapped by comparison rather than by a
+            // division per axis and cell.
+            let around: [[usize; 3]; D] = std::array::from_fn(|k| {
+                let c = cc[k];
+                [
+                    if c == 0 { nc - 1 } else { c - 1 },
+                    c,
+                    if c + 1 == nc { 0 } else { c + 1 },
+                ]
+            });
+            let need = gap - a;
+            let need2 = if need > 0.0 { need * need } else { -1.0 };
             for o in 0..3usize.pow(D as u32) {
                 let mut c = [0usize; D];
                 let mut rest = o;
                 for k in 0..D {
-                    c[k] = (cc[k] + nc + rest % 3 - 1) % nc;
+                    c[k] = around[k][rest % 3];
                     rest /= 3;
                 }
                 let cell = grid.index(&c);
-                let run = cell_start[cell] as usize..cell_start[cell + 1] as usize;
-                if run.into_iter().any(|j| j != i && missing(i, j)) {
+                let (lo, hi) = (cell_start[cell] as usize, cell_start[cell + 1] as usize);
+                // A cell's particles are consecutive (cell order), one or two blocks: passed
+                // over whole when none of them has moved far enough.
+                if lo == hi
+                    || tops[lo / FAST_BLOCK..=(hi - 1) / FAST_BLOCK]
+                        .iter()
+                        .all(|&t| t <= need2)
+                {
+                    continue;
+                }
+                let hit = (lo..hi).any(|j| j != i && tops[j / FAST_BLOCK] > need2 && missing(i, j));
+                if hit {
                     return false;
                 }
             }
@@ -158,6 +203,18 @@ mod tests {
         (pos, radii, bx, list)
     }
 
+    /// [`VerletList::covers_contacts`] with the displacement record worked out from `pos`.
+    fn covered(
+        list: &VerletList<2>,
+        pos: &[Vector<2>],
+        radii: &[f64],
+        bx: &PeriodicBox<2>,
+        reach: f64,
+    ) -> bool {
+        let tops = block_tops(pos, list.build_positions(), bx);
+        list.covers_contacts(pos, radii, bx, reach, &tops)
+    }
+
     /// The particle nearest to `x`.
     fn at(pos: &[Vector<2>], x: Vector<2>) -> usize {
         let d = |p: &Vector<2>| (p[0] - x[0]).powi(2) + (p[1] - x[1]).powi(2);
@@ -176,28 +233,25 @@ mod tests {
     fn a_contact_is_missing_only_when_a_pair_out_of_the_list_touches() {
         let (mut pos, radii, bx, list) = lattice(12, 1.5);
         assert_eq!(list.half_pairs(), 0);
-        assert!(
-            list.covers_contacts(&pos, &radii, &bx, 0.0),
-            "nothing moved"
-        );
+        assert!(covered(&list, &pos, &radii, &bx, 0.0), "nothing moved");
         let i = at(&pos, [6.1, 6.1]);
         let j = at(&pos, [7.6, 6.1]);
         pos[i][0] += 0.2;
         assert!(
-            list.covers_contacts(&pos, &radii, &bx, 0.0),
+            covered(&list, &pos, &radii, &bx, 0.0),
             "fast, touching nothing"
         );
         pos[i][0] += 0.03;
         pos[j][0] -= 0.23;
-        assert!(list.covers_contacts(&pos, &radii, &bx, 0.0), "1.04 apart");
+        assert!(covered(&list, &pos, &radii, &bx, 0.0), "1.04 apart");
         assert!(
-            !list.covers_contacts(&pos, &radii, &bx, 0.05),
+            !covered(&list, &pos, &radii, &bx, 0.05),
             "within a reach of 0.05"
         );
         pos[i][0] += 0.03;
         pos[j][0] -= 0.03;
         assert!(
-            !list.covers_contacts(&pos, &radii, &bx, 0.0),
+            !covered(&list, &pos, &radii, &bx, 0.0),
             "touching, not listed"
         );
         let (mut pos, radii, bx, list) = lattice(12, 1.5);
@@ -206,7 +260,7 @@ mod tests {
         pos[e][0] = bx.side() - 0.16;
         pos[w][0] += 0.26;
         assert!(
-            !list.covers_contacts(&pos, &radii, &bx, 0.0),
+            !covered(&list, &pos, &radii, &bx, 0.0),
             "touching across the edge"
         );
 
@@ -215,17 +269,14 @@ mod tests {
         let i = at(&pos, [6.1, 6.1]);
         pos[i][0] += 0.25;
         assert!(
-            list.covers_contacts(&pos, &radii, &bx, 0.0),
+            covered(&list, &pos, &radii, &bx, 0.0),
             "touching a listed neighbour"
         );
         // More than N/64 fast particles.
         for p in pos.iter_mut().take(3) {
             p[1] += 0.2;
         }
-        assert!(
-            !list.covers_contacts(&pos, &radii, &bx, 0.0),
-            "too many to check"
-        );
+        assert!(!covered(&list, &pos, &radii, &bx, 0.0), "too many to check");
     }
 
     /// Two fast particles that meet are found; a particle that has moved farther than the skin
@@ -237,29 +288,55 @@ mod tests {
         let b = at(&pos, [10.6, 9.1]);
         pos[a][0] += 0.2;
         pos[b][0] -= 0.2;
-        assert!(list.covers_contacts(&pos, &radii, &bx, 0.0), "1.1 apart");
+        assert!(covered(&list, &pos, &radii, &bx, 0.0), "1.1 apart");
         pos[a][0] += 0.08;
         pos[b][0] -= 0.08;
-        assert!(!list.covers_contacts(&pos, &radii, &bx, 0.0), "0.94 apart");
+        assert!(!covered(&list, &pos, &radii, &bx, 0.0), "0.94 apart");
         let (mut pos, radii, bx, list) = lattice(20, 4.0);
         let a = at(&pos, [8.1, 8.1]);
         pos[a][0] += 1.0;
-        assert!(!list.covers_contacts(&pos, &radii, &bx, 0.0), "moved 1.0");
+        assert!(!covered(&list, &pos, &radii, &bx, 0.0), "moved 1.0");
         pos[a][0] -= 0.75;
-        assert!(list.covers_contacts(&pos, &radii, &bx, 0.0), "moved 0.25");
+        assert!(covered(&list, &pos, &radii, &bx, 0.0), "moved 0.25");
     }
 
-    /// A list built with a cutoff function, or out of cell order, cannot be told: not covered.
+    /// A list built with a cutoff function cannot be told; one out of cell order can be while
+    /// no particle is fast, and not once one is (its neighbours cannot be found by cell).
     #[test]
     fn lists_it_cannot_check_are_not_covered() {
         let (pos, radii, bx, _) = lattice(12, 1.5);
         let mut list = VerletList::<2>::new(0.3);
         list.build_with(&pos, &bx, 1.3, |_, _| 1.69).expect("list");
-        assert!(!list.covers_contacts(&pos, &radii, &bx, 0.0));
+        assert!(!covered(&list, &pos, &radii, &bx, 0.0));
         let mut shuffled = pos.clone();
         shuffled.reverse();
         let mut list = VerletList::<2>::new(0.3);
         list.build(&shuffled, &radii, &bx).expect("list");
-        assert!(!list.covers_contacts(&shuffled, &radii, &bx, 0.0));
+        assert!(covered(&list, &shuffled, &radii, &bx, 0.0), "nothing fast");
+        shuffled[40][0] += 0.2;
+        assert!(!covered(&list, &shuffled, &radii, &bx, 0.0), "one fast");
+    }
+
+    /// The displacements of a particle's candidates come from the record it is given: a
+    /// touching pair is found when the record holds the partner's displacement, and a record
+    /// that says nothing moved is believed (it is the caller's to keep right).
+    #[test]
+    fn the_record_decides_which_candidates_are_looked_at() {
+        let (mut pos, radii, bx, list) = lattice(20, 1.5);
+        let a = at(&pos, [9.1, 9.1]);
+        let b = at(&pos, [9.1, 10.6]);
+        pos[a][1] += 0.28;
+        pos[b][1] -= 0.25;
+        let mut tops = block_tops(&pos, list.build_positions(), &bx);
+        assert_ne!(a / FAST_BLOCK, b / FAST_BLOCK);
+        assert!(
+            !list.covers_contacts(&pos, &radii, &bx, 0.0, &tops),
+            "0.97 apart"
+        );
+        tops[b / FAST_BLOCK] = 0.0;
+        assert!(
+            list.covers_contacts(&pos, &radii, &bx, 0.0, &tops),
+            "b said still"
+        );
     }
 }

@@ -27,6 +27,7 @@ mod grid;
 mod lanes;
 mod query;
 
+pub use cover::block_tops;
 pub use grid::{cell_order, cell_sort, CellSort};
 use grid::{stable_order, Grid};
 pub use query::{brute_force, RadiusQuery};
@@ -53,9 +54,9 @@ pub struct VerletList<const D: usize> {
     x_build: Vec<Vector<D>>,
     /// Whether the pairs were chosen by the radii ([`Self::build`], [`Self::build_sorted`]).
     from_radii: bool,
-    /// For [`Self::covers_contacts`]: where each cell's particles began at the build, made on
-    /// first use (empty when the build was not in cell order).
-    build_cells: OnceLock<Vec<u32>>,
+    /// For [`Self::covers_contacts`]: where each cell's particles began at the build (empty
+    /// when the build was not in cell order).
+    build_cells: Vec<u32>,
     /// No pair of the list was farther apart than this at its build.
     cutoff: f64,
     builds: u64,
@@ -196,7 +197,7 @@ impl<const D: usize> VerletList<D> {
             .incoming
             .get()
             .map_or(0, |c| c.start.capacity() + c.holders.capacity())
-            + self.build_cells.get().map_or(0, Vec::capacity);
+            + self.build_cells.capacity();
         4 * (self.hstart.capacity() + self.half.capacity() + self.half_first.capacity() + inc)
             + 8 * self.inv_diameters.capacity()
             + self.tiles.bytes()

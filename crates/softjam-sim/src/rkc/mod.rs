@@ -15,8 +15,9 @@ use crate::config::{ErrorNorm, Rkc};
 use crate::system::{permute, System};
 use rayon::prelude::*;
 use softjam_core::fields::{
-    euler_move, finish_sums, pair_terms, pair_terms_with_stiffness, take_chunk, take_each,
-    take_probe, take_stiffness, ForceSums, Moved, PairTotals, ParticleSums, CHUNK,
+    euler_move, finish_sums, moved_and_fast, pair_terms, pair_terms_with_stiffness, take_chunk,
+    take_each, take_probe, take_stiffness, ForceSums, Moved, PairTotals, ParticleSums, CHUNK,
+    FAST_BLOCK,
 };
 use softjam_core::{Harmonic, NeighbourError, Vector};
 
@@ -314,6 +315,62 @@ pub fn take_step<const D: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::system::Noise;
+    use softjam_core::neighbour::block_tops;
+    use softjam_core::rng::Purpose;
+    use softjam_core::{box_length, species_radii, PeriodicBox};
+
+    /// Every sweep leaves the record of each block's largest displacement since the build that
+    /// the list's check reads, for the particles where they are: the fused Euler step, the
+    /// two-pass step with noise, and the stages of an RKC step (checked after each step that
+    /// did not rebuild, across several chunks and a last partial block).
+    #[test]
+    fn every_sweep_records_the_displacements_the_list_check_reads() {
+        let n = 3 * 1024 + 37;
+        let radii = species_radii(n);
+        let bx = PeriodicBox::<2>::new(box_length(2, &radii, 0.9));
+        let pos = crate::init::uniform_positions::<2>(n, bx.side(), 4);
+        let mut sys = System::<2>::new(bx, &pos, &radii, 0.3).expect("system");
+        let mut checked = 0;
+        let mut check = |sys: &System<2>, before: u64| {
+            if sys.rebuilds() != before {
+                return;
+            }
+            let want = block_tops(sys.positions(), sys.list().build_positions(), &bx);
+            assert_eq!(want.len(), sys.tops.len());
+            for (b, (w, got)) in want.iter().zip(&sys.tops).enumerate() {
+                assert!((w - got).abs() <= 1e-12 * w, "block {b}: {got} for {w}");
+            }
+            assert!(want.iter().any(|&w| w > 0.0));
+            checked += 1;
+        };
+        for step in 0..60u64 {
+            let before = sys.rebuilds();
+            match step % 3 {
+                0 => {
+                    sys.forces_and_advance(0.02).expect("fused step");
+                }
+                1 => {
+                    sys.compute_forces();
+                    let noise = Noise {
+                        seed: 3,
+                        step,
+                        temperature: 1e-4,
+                        purpose: Purpose::RunNoise,
+                    };
+                    sys.advance(0.02, Some(noise)).expect("step with noise");
+                }
+                _ => {
+                    sys.compute_forces_and_stiffness();
+                    sys.rkc_begin();
+                    let c = Coefficients::new(4);
+                    sys.rkc_attempt(0.05, &c, ErrorNorm::Max).expect("RKC step");
+                }
+            }
+            check(&sys, before);
+        }
+        assert!(checked > 20, "only {checked} steps without a rebuild");
+    }
 
     /// β(s) of the damped method, as tabulated in MODEL.md (β(5) = 15.7, β(10) = 64.7,
     /// β(20) = 260.7), and ≈ 0.653 s² for large s.

@@ -144,11 +144,11 @@ impl<const D: usize> System<D> {
             .zip(st.d2.par_chunks_mut(CHUNK))
             .zip(st.x0.par_chunks_mut(CHUNK))
             .zip(st.img0.par_chunks_mut(CHUNK))
+            .zip(self.tops.par_chunks_mut(CHUNK / FAST_BLOCK))
             .enumerate()
-            .map(|(k, (((((xs, ims), d1), d2), x0), i0))| {
-                let mut m = Moved::default();
+            .map(|(k, ((((((xs, ims), d1), d2), x0), i0), tops))| {
                 let at = k * CHUNK;
-                for q in 0..xs.len() {
+                moved_and_fast(tops, xs.len(), |q| {
                     let i = at + q;
                     x0[q] = xs[q];
                     i0[q] = ims[q];
@@ -156,9 +156,8 @@ impl<const D: usize> System<D> {
                         d1[q][a] = mh * f0[i][a];
                     }
                     d2[q] = [0.0; D];
-                    m.push(euler_move(&bx, &mut xs[q], &mut ims[q], &d1[q], &xb[i]));
-                }
-                m
+                    euler_move(&bx, &mut xs[q], &mut ims[q], &d1[q], &xb[i])
+                })
             })
             .reduce(Moved::default, Moved::merge);
         moved
@@ -181,11 +180,11 @@ impl<const D: usize> System<D> {
             .par_chunks_mut(CHUNK)
             .zip(self.img.par_chunks_mut(CHUNK))
             .zip(st.d2.par_chunks_mut(CHUNK))
+            .zip(self.tops.par_chunks_mut(CHUNK / FAST_BLOCK))
             .enumerate()
-            .map(|(k, ((xs, ims), dn))| {
-                let mut m = Moved::default();
+            .map(|(k, (((xs, ims), dn), tops))| {
                 let at = k * CHUNK;
-                take_each(scratch, k, xs.len(), |q, f| {
+                take_each(scratch, k, xs.len(), tops, |q, f| {
                     let i = at + q;
                     let d = &mut dn[q];
                     let mut delta = [0.0; D];
@@ -194,9 +193,8 @@ impl<const D: usize> System<D> {
                         delta[a] = new - d1[i][a];
                         d[a] = new;
                     }
-                    m.push(euler_move(&bx, &mut xs[q], &mut ims[q], &delta, &xb[i]));
-                });
-                m
+                    euler_move(&bx, &mut xs[q], &mut ims[q], &delta, &xb[i])
+                })
             })
             .reduce(Moved::default, Moved::merge);
         std::mem::swap(&mut st.d1, &mut st.d2);
@@ -313,11 +311,11 @@ impl<const D: usize> System<D> {
             .par_chunks_mut(CHUNK)
             .zip(self.img.par_chunks_mut(CHUNK))
             .zip(st.d2.par_chunks_mut(CHUNK))
+            .zip(self.tops.par_chunks_mut(CHUNK / FAST_BLOCK))
             .enumerate()
-            .map(|(k, ((xs, ims), dn))| {
-                let mut m = Moved::default();
+            .map(|(k, (((xs, ims), dn), tops))| {
                 let at = k * CHUNK;
-                for q in 0..xs.len() {
+                moved_and_fast(tops, xs.len(), |q| {
                     let i = at + q;
                     let (d, f) = (&mut dn[q], &fs[i]);
                     let mut delta = [0.0; D];
@@ -326,9 +324,8 @@ impl<const D: usize> System<D> {
                         delta[a] = new - d1[i][a];
                         d[a] = new;
                     }
-                    m.push(euler_move(&bx, &mut xs[q], &mut ims[q], &delta, &xb[i]));
-                }
-                m
+                    euler_move(&bx, &mut xs[q], &mut ims[q], &delta, &xb[i])
+                })
             })
             .reduce(Moved::default, Moved::merge);
         std::mem::swap(&mut st.d1, &mut st.d2);
