@@ -568,8 +568,10 @@ fn a_stabilized_dpd_step_reports_its_solves_and_stops_on_one_that_fails() {
 }
 
 /// With `range` > 0 the drag reaches pairs out of contact, which the neighbour list holds only
-/// because it is rebuilt once the particles have moved skin − range: every pair within
-/// R_i + R_j + range (found here by brute force) is in the list at every step of a DPD run.
+/// because its displacement criterion counts skin − range, and past that it is kept only
+/// while no pair outside it is that close: every pair within R_i + R_j + range (found here by
+/// brute force) is in the list at every step of a DPD run, lists kept past the criterion
+/// included.
 #[test]
 fn the_list_holds_every_pair_within_the_drags_reach() {
     let range = 0.25;
@@ -609,6 +611,10 @@ fn the_list_holds_every_pair_within_the_drags_reach() {
         }
     }
     assert!(out_of_contact > 0, "no pair in reach was out of contact");
+    assert!(
+        sys.kept_past_skin() > 0,
+        "no list was kept past its criterion"
+    );
     assert!(
         sys.rebuilds() > builds + 2,
         "the list was rebuilt {} times",

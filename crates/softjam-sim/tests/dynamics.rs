@@ -336,7 +336,8 @@ fn fixed_step_runs_are_bit_identical_for_one_and_two_threads() {
 }
 
 /// The list never misses a contact between rebuilds: along a run from a random start (fast
-/// motion, many rebuilds), the energy summed over the list is the brute-force energy over all
+/// motion, many rebuilds, and lists kept past the displacement criterion while no pair
+/// outside them touches), the energy summed over the list is the brute-force energy over all
 /// pairs at every step, in d = 2 and 3, on both paths (fused and two-pass).
 fn list_keeps_every_contact<const D: usize>(n: usize, phi: f64) {
     let radii = species_radii(n);
@@ -368,14 +369,10 @@ fn list_keeps_every_contact<const D: usize>(n: usize, phi: f64) {
         assert!(e.is_finite());
     }
     assert!(s.rebuilds() > 5, "the test should cross list rebuilds");
-    eprintln!(
-        "d {D} rebuilds {} kept {}",
-        s.rebuilds(),
-        s.kept_past_skin()
-    );
     assert!(
         s.kept_past_skin() > 5,
-        "the test should keep lists past the displacement criterion"
+        "the test should keep lists past the displacement criterion ({} times)",
+        s.kept_past_skin()
     );
 }
 
