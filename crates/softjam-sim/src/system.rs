@@ -411,8 +411,9 @@ impl<const D: usize> System<D> {
     /// within that reach: a pair out of the list was at least D + skin apart at the build, so
     /// it stays beyond D + range while the two largest displacements add up to skin − range.
     /// Past that bound the list is kept while no pair outside it is actually that close
-    /// ([`VerletList::covers_contacts`], from the sweep's record of fast particles): about half the
-    /// rebuilds of a quench are set off by one or two fast particles far from any contact.
+    /// ([`VerletList::covers_contacts`], from the sweep's record of each block's largest
+    /// displacement): about half the rebuilds of the peer protocol's window were set off by a
+    /// few fast particles far from any contact.
     pub(crate) fn rebuild_if(&mut self, moved: Moved) -> Result<(), NeighbourError> {
         let reach = self.reach();
         if moved.exceeds(self.list.skin() - reach) {

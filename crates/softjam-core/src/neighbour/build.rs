@@ -112,7 +112,7 @@ impl<const D: usize> VerletList<D> {
             debug_assert_eq!(cell_start.len(), grid.cells() + 1);
             if sorted {
                 // Kept for `covers_contacts`, in the capacity of the last build's (made fresh
-                // at every build, they came back as new pages: ten more faults a rebuild).
+                // for each list, they came back as new pages: eleven more faults a rebuild).
                 self.build_cells.extend_from_slice(cell_start);
             }
             // Where each particle sits in its cell's item list: pairs inside a cell go to the
