@@ -30,7 +30,7 @@ impl<const D: usize> VerletList<D> {
     /// particle as slow: h² for h = (skin − reach)/2, taken a part in 10⁹ short so that
     /// rounding in a displacement cannot call a particle slow that is not (0 where the skin
     /// does not exceed the reach).
-    pub fn slow2(&self, reach: f64) -> f64 {
+    fn slow2(&self, reach: f64) -> f64 {
         let h = 0.5 * (self.skin - reach) * (1.0 - 1e-9);
         if h > 0.0 {
             h * h
@@ -132,29 +132,10 @@ impl<const D: usize> VerletList<D> {
         // most its block's largest, so most candidates, and most cells, are passed over on a
         // load or two.
         let gap = far * (1.0 - 1e-9);
-        let nc = grid.nc;
         for &(i, a) in &ids {
-            let cc = grid.coords(&pos[i]);
-            // The three cells along each axis, wrapped by comparison rather than by a
-            // division per axis and cell.
-            let around: [[usize; 3]; D] = std::array::from_fn(|k| {
-                let c = cc[k];
-                [
-                    if c == 0 { nc - 1 } else { c - 1 },
-                    c,
-                    if c + 1 == nc { 0 } else { c + 1 },
-                ]
-            });
             let need = gap - a;
             let need2 = if need > 0.0 { need * need } else { -1.0 };
-            for o in 0..3usize.pow(D as u32) {
-                let mut c = [0usize; D];
-                let mut rest = o;
-                for k in 0..D {
-                    c[k] = around[k][rest % 3];
-                    rest /= 3;
-                }
-                let cell = grid.index(&c);
+            for cell in grid.around(&grid.coords(&pos[i])) {
                 let (lo, hi) = (cell_start[cell] as usize, cell_start[cell + 1] as usize);
                 // A cell's particles are consecutive (cell order), one or two blocks: passed
                 // over whole when none of them has moved far enough.

@@ -188,6 +188,30 @@ impl<const D: usize> Grid<D> {
         (cell_start, items)
     }
 
+    /// The 3^d cells around cell c, c itself among them, wrapped at the box edges by compares
+    /// (not an integer modulo per axis and cell), in a fixed order: offsets −1, 0, +1 along
+    /// each axis, the first axis fastest. Needs at least 3 cells per side.
+    pub(super) fn around(&self, c: &[usize; D]) -> impl Iterator<Item = usize> + '_ {
+        let nc = self.nc;
+        let steps: [[usize; 3]; D] = std::array::from_fn(|k| {
+            let x = c[k];
+            [
+                if x == 0 { nc - 1 } else { x - 1 },
+                x,
+                if x + 1 == nc { 0 } else { x + 1 },
+            ]
+        });
+        (0..3usize.pow(D as u32)).map(move |o| {
+            let mut cc = [0usize; D];
+            let mut rest = o;
+            for k in 0..D {
+                cc[k] = steps[k][rest % 3];
+                rest /= 3;
+            }
+            self.index(&cc)
+        })
+    }
+
     /// Whether the forward cells of c are reached without crossing the box edge (then they
     /// are [`Self::forward_runs`] from c).
     #[inline]

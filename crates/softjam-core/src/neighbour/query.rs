@@ -75,16 +75,7 @@ impl<'a, const D: usize> RadiusQuery<'a, D> {
             (0..self.pos.len() as u32).for_each(&mut test);
             return;
         }
-        let c = self.grid.coords(&xi);
-        for s in 0..3usize.pow(D as u32) {
-            let mut cc = [0; D];
-            let mut r = s;
-            for k in 0..D {
-                let o = r % 3;
-                r /= 3;
-                cc[k] = (c[k] + self.grid.nc + o - 1) % self.grid.nc;
-            }
-            let cell = self.grid.index(&cc);
+        for cell in self.grid.around(&self.grid.coords(&xi)) {
             for &j in
                 &self.items[self.cell_start[cell] as usize..self.cell_start[cell + 1] as usize]
             {
