@@ -4,22 +4,12 @@
 //! DIM 3: φ = 0.7, the protocol's two cases).
 mod common;
 
-use common::{arg, peer_state};
+use common::{arg, minflt, peer_state};
 use rayon::prelude::*;
 use softjam_core::neighbour::cell_sort;
 use softjam_core::VerletList;
 use softjam_sim::System;
 use std::time::Instant;
-
-/// Minor page faults of this process so far (/proc/self/stat, field 10).
-fn minflt() -> u64 {
-    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
-    let rest = s.rsplit(')').next().unwrap_or("");
-    rest.split_whitespace()
-        .nth(7)
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0)
-}
 
 /// As the simulator permutes its arrays: a new one gathered, the old one dropped.
 fn permute<T: Copy + Send + Sync>(v: &mut Vec<T>, order: &[u32]) {

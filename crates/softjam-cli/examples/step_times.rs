@@ -3,7 +3,7 @@
 //! φ = 0.9, DIM 3: φ = 0.7, the protocol's two cases).
 mod common;
 
-use common::{arg, peer_state};
+use common::{arg, minflt, peer_state};
 use softjam_sim::System;
 use std::time::Instant;
 
@@ -22,32 +22,44 @@ fn timed<const D: usize>(
     threads: usize,
     steps: usize,
 ) -> Result<(), common::Error> {
-    let (mut plain, mut with) = (Vec::new(), Vec::new());
+    // Steps that kept the list as it was, steps whose list passed the displacement criterion
+    // and was kept by the contact check, and steps that rebuilt it.
+    const KINDS: [&str; 3] = ["plain", "kept", "rebuild"];
+    let mut times: [Vec<f64>; 3] = Default::default();
+    let mut faults = [0u64; 3];
     let t_all = Instant::now();
     for _ in 0..steps {
-        let b = sys.rebuilds();
+        let (b, k) = (sys.rebuilds(), sys.kept_past_skin());
+        let f0 = minflt();
         let t = Instant::now();
         sys.forces_and_advance(0.05)?;
         let dt = t.elapsed().as_secs_f64() * 1e6;
-        if sys.rebuilds() > b {
-            with.push(dt)
+        let kind = if sys.rebuilds() > b {
+            2
         } else {
-            plain.push(dt)
-        }
+            usize::from(sys.kept_past_skin() > k)
+        };
+        faults[kind] += minflt() - f0;
+        times[kind].push(dt);
     }
     let total = t_all.elapsed().as_secs_f64() * 1e6;
-    let med = |v: &mut Vec<f64>| {
-        v.sort_by(f64::total_cmp);
-        if v.is_empty() {
-            0.0
-        } else {
-            v[v.len() / 2]
-        }
-    };
-    let (sp, sw): (f64, f64) = (plain.iter().sum(), with.iter().sum());
-    println!(
-        "d {D} n {n} T {threads}: {:.1} us/step; plain {} steps median {:.1} us (sum {:.0}%), rebuild {} steps median {:.1} us (sum {:.0}%)",
-        total / steps as f64, plain.len(), med(&mut plain), 100.0 * sp / total, with.len(), med(&mut with), 100.0 * sw / total
+    let mut line = format!(
+        "d {D} n {n} T {threads}: {:.1} us/step;",
+        total / steps as f64
     );
+    for (k, v) in times.iter_mut().enumerate() {
+        v.sort_by(f64::total_cmp);
+        let median = v.get(v.len() / 2).copied().unwrap_or(0.0);
+        let sum: f64 = v.iter().sum();
+        line += &format!(
+            " {} {} steps median {:.1} us ({:.0}%, {:.1} faults each);",
+            KINDS[k],
+            v.len(),
+            median,
+            100.0 * sum / total,
+            faults[k] as f64 / v.len().max(1) as f64
+        );
+    }
+    println!("{}", line.trim_end_matches(';'));
     Ok(())
 }

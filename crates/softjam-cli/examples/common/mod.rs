@@ -10,6 +10,20 @@ pub fn arg(k: usize, default: usize) -> Result<usize, Error> {
     Ok(std::env::args().nth(k).map_or(Ok(default), |s| s.parse())?)
 }
 
+/// Minor page faults of this process so far (getrusage: a system call, cheap enough to
+/// read around every step, where parsing /proc/self/stat took tens of microseconds).
+pub fn minflt() -> u64 {
+    let mut u = std::mem::MaybeUninit::<libc::rusage>::zeroed();
+    // SAFETY: getrusage writes a whole rusage into the buffer it is given, which is one
+    // (zeroed, so valid as a rusage even if the call failed).
+    #[allow(unsafe_code)]
+    let u = unsafe {
+        libc::getrusage(libc::RUSAGE_SELF, u.as_mut_ptr());
+        u.assume_init()
+    };
+    u.ru_minflt as u64
+}
+
 /// N particles in d = D at packing fraction φ (the protocol's cases: φ = 0.9 in d = 2, 0.7 in
 /// d = 3) from the uniform start after the peer protocol's 100 warm-up steps (Δt = 0.05,
 /// skin 0.3), on a pool of `threads`, handed to `f` on that pool.
