@@ -63,29 +63,38 @@ impl Tiles {
         } else {
             (2 * TILES_PER_PHASE.div_ceil(chunks)).min((nc / 2) & !1)
         };
-        let band_of = |y: usize| y * bands / nc;
+        // The rows y0..y1 of each band, the same in every layer: worked out once (per row of
+        // every layer it was an integer division, 19 µs of a 2^14 rebuild in d = 2).
+        let band_rows: Vec<(usize, usize)> = {
+            let band_of = |y: usize| y * bands / nc;
+            let mut rows = Vec::with_capacity(bands);
+            let mut y = 0;
+            while y < nc {
+                let mut y1 = y;
+                while y1 < nc && band_of(y1) == band_of(y) {
+                    y1 += 1;
+                }
+                rows.push((y, y1));
+                y = y1;
+            }
+            rows
+        };
         let row = nc.pow(D as u32 - 2);
         let layer = row * nc;
         // Per tile (chunk, last layer or not, band), one cell range per layer (rows of a band
         // are consecutive), joined where the next layer's range follows on (one band).
         let mut tiles: Vec<Vec<(u32, u32)>> = vec![Vec::new(); chunks * 2 * bands];
         for z in 0..nc {
-            let mut y = 0;
-            while y < nc {
-                let b = band_of(y);
-                let mut y1 = y;
-                while y1 < nc && band_of(y1) == b {
-                    y1 += 1;
-                }
+            let first = (2 * chunk_of(z) + usize::from(last(z))) * bands;
+            for (b, &(y, y1)) in band_rows.iter().enumerate() {
                 let (c0, c1) = (z * layer + y * row, z * layer + y1 * row);
                 let (lo, hi) = (cell_start[c0], cell_start[c1]);
-                let tile = &mut tiles[(2 * chunk_of(z) + usize::from(last(z))) * bands + b];
+                let tile = &mut tiles[first + b];
                 match tile.last_mut() {
                     Some(r) if r.1 == lo => r.1 = hi,
                     _ if hi > lo => tile.push((lo, hi)),
                     _ => {}
                 }
-                y = y1;
             }
         }
         let phase_of = |t: usize| 2 * ((t / bands) % 2) + (t % bands) % 2;
