@@ -73,23 +73,98 @@ impl<const D: usize> VerletList<D> {
             return false;
         }
         let most = (n / 64).min(256);
-        let x_build = &self.x_build;
-        // A particle that moved farther than skin − reach could meet another fast one whose
-        // build cell is not next to it: not told, so not covered (NaN neither).
-        let far = self.skin - reach;
         // Each block that holds a fast particle holds at least one: too many blocks is too
         // many particles, told from the record alone (how most lists end).
-        if tops.iter().filter(|&&t| t > slow2).count() > most {
+        let fast = tops.iter().filter(|&&t| t > slow2).count();
+        if fast > most {
             return false;
         }
+        let grid = Grid::new(bx, self.cutoff);
+        let cells_fit = grid.nc >= 3 && self.build_cells.len() == grid.cells() + 1;
+        let check = Check {
+            list: self,
+            pos,
+            radii,
+            bx,
+            reach,
+            tops,
+            slow2,
+            most,
+            grid: cells_fit.then_some(&grid),
+        };
+        // The two halves of the blocks on two threads where there are enough fast ones to
+        // pay for it: the half nearer the start is the caller's, which is the part of the box
+        // its sweep moved (the other half is the other thread's), so each reads what is in
+        // its own cache. The answer does not depend on the split: each half finds its own
+        // fast particles and whether any of them is far or misses a pair.
+        let blocks = tops.len();
+        let (a, b) = if fast >= PARALLEL_FROM && rayon::current_num_threads() > 1 {
+            rayon::join(
+                || check.blocks(0..blocks / 2),
+                || check.blocks(blocks / 2..blocks),
+            )
+        } else {
+            let none = Part {
+                fast: 0,
+                covered: true,
+            };
+            (check.blocks(0..blocks), none)
+        };
+        let ids = a.fast + b.fast;
+        if ids == 0 {
+            return true;
+        }
+        ids <= most && cells_fit && a.covered && b.covered
+    }
+}
+
+/// Fast blocks from which [`VerletList::covers_contacts`] splits its look around the fast
+/// particles between two threads (fewer take a microsecond or two, less than the split).
+const PARALLEL_FROM: usize = 16;
+
+/// What [`VerletList::covers_contacts`] looks at, for one stretch of blocks at a time.
+struct Check<'a, const D: usize> {
+    list: &'a VerletList<D>,
+    pos: &'a [Vector<D>],
+    radii: &'a [f64],
+    bx: &'a PeriodicBox<D>,
+    reach: f64,
+    tops: &'a [f64],
+    slow2: f64,
+    most: usize,
+    /// The build's grid, None where the build did not keep cells it can be used with.
+    grid: Option<&'a Grid<D>>,
+}
+
+/// A stretch of blocks: its fast particles, and whether none of them has moved too far or
+/// meets a particle within reach that the list does not hold (false as well once it finds
+/// more fast particles than the whole check allows).
+struct Part {
+    fast: usize,
+    covered: bool,
+}
+
+impl<const D: usize> Check<'_, D> {
+    fn blocks(&self, blocks: std::ops::Range<usize>) -> Part {
+        let (pos, bx, tops, slow2) = (self.pos, self.bx, self.tops, self.slow2);
+        let x_build = &self.list.x_build;
+        let n = pos.len();
+        let not_covered = |fast| Part {
+            fast,
+            covered: false,
+        };
+        // A particle that moved farther than skin − reach could meet another fast one whose
+        // build cell is not next to it: not told, so not covered (NaN neither).
+        let far = self.list.skin - self.reach;
         // The fast particles with their displacements.
         let mut ids: Vec<(usize, f64)> = Vec::new();
-        for (b, &top) in tops.iter().enumerate() {
+        for b in blocks {
+            let top = tops[b];
             if top <= slow2 {
                 continue;
             }
             if !(top <= far * far) {
-                return false;
+                return not_covered(ids.len().max(1));
             }
             for i in b * FAST_BLOCK..((b + 1) * FAST_BLOCK).min(n) {
                 let d = bx.delta(&pos[i], &x_build[i]);
@@ -99,22 +174,26 @@ impl<const D: usize> VerletList<D> {
                     ids.push((i, d2.sqrt()));
                 }
             }
-            if ids.len() > most {
-                return false;
+            if ids.len() > self.most {
+                return not_covered(ids.len());
             }
         }
-        if ids.is_empty() {
-            return true;
+        let fast = ids.len();
+        let Some(grid) = self.grid else {
+            return not_covered(fast);
+        };
+        Part {
+            fast,
+            covered: self.around(grid, &ids),
         }
-        let grid = Grid::new(bx, self.cutoff);
-        if grid.nc < 3 {
-            return false;
-        }
-        let cell_start = &self.build_cells;
-        if cell_start.len() != grid.cells() + 1 {
-            return false;
-        }
-        let skin = self.skin;
+    }
+
+    /// Whether no particle near one of the fast ones `ids` is within reach of it and out of
+    /// the list.
+    fn around(&self, grid: &Grid<D>, ids: &[(usize, f64)]) -> bool {
+        let (pos, radii, bx, tops, reach) = (self.pos, self.radii, self.bx, self.tops, self.reach);
+        let (x_build, skin) = (&self.list.x_build, self.list.skin);
+        let cell_start = &self.list.build_cells;
         // The build's test: r² < (R_i + R_j + skin)² at the build positions (the order of a
         // pair changes neither the square of a difference nor the sum of two radii).
         let listed = |i: usize, j: usize| {
@@ -131,8 +210,8 @@ impl<const D: usize> VerletList<D> {
         // skin − reach (less a part in 10⁹ for rounding); a candidate's displacement is at
         // most its block's largest, so most candidates, and most cells, are passed over on a
         // load or two.
-        let gap = far * (1.0 - 1e-9);
-        for &(i, a) in &ids {
+        let gap = (skin - reach) * (1.0 - 1e-9);
+        for &(i, a) in ids {
             let need = gap - a;
             let need2 = if need > 0.0 { need * need } else { -1.0 };
             for cell in grid.around(&grid.coords(&pos[i])) {
@@ -319,5 +398,38 @@ mod tests {
             list.covers_contacts(&pos, &radii, &bx, 0.0, &tops),
             "b said still"
         );
+    }
+
+    /// With enough fast particles the look around them is split between two threads, one
+    /// half of the blocks each: a missing contact in either half is found, the answer is the
+    /// one thread's, and fast particles that touch nothing are covered.
+    #[test]
+    fn the_split_check_finds_a_missing_contact_in_either_half() {
+        let (mut pos, radii, bx, list) = lattice(64, 1.5);
+        let blocks = fast_blocks(pos.len());
+        // One fast particle in every sixth block: 43, over PARALLEL_FROM and under N/64.
+        for b in (0..blocks).step_by(6) {
+            pos[b * FAST_BLOCK][1] += 0.2;
+        }
+        let on = |threads: usize, pos: &[Vector<2>], reach: f64| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            pool.install(|| covered(&list, pos, &radii, &bx, reach))
+        };
+        assert!(on(2, &pos, 0.0), "fast, touching nothing");
+        assert!(on(1, &pos, 0.0));
+        for (y, upper) in [(10.6, false), (85.6, true)] {
+            let mut moved = pos.clone();
+            let a = at(&moved, [40.6, y]);
+            let b = at(&moved, [42.1, y]);
+            assert_eq!(a / FAST_BLOCK >= blocks / 2, upper, "the half meant");
+            assert_eq!(b / FAST_BLOCK >= blocks / 2, upper, "the half meant");
+            moved[a][0] += 0.26;
+            moved[b][0] -= 0.26;
+            assert!(!on(2, &moved, 0.0), "touching, not listed (y {y})");
+            assert!(!on(1, &moved, 0.0), "touching, not listed (y {y})");
+        }
     }
 }
