@@ -7,7 +7,9 @@ that `softjam-sim --init` reads, and alternates LAMMPS (serial and 2 MPI ranks) 
 `softjam-sim bench` (1 and 2 threads) for --rounds rounds, so machine noise hits both alike.
 It prints medians, the speed ratio softjam(2 threads) / LAMMPS(MPI x 2) with the lowest and
 highest ratio of a single round (how far the machine moved it), softjam's 2 threads / 1 thread,
-and the relative difference of the energy per particle after the 600 steps.
+what two independent 1-thread runs started together do against one (`2x1T/1T`: the most
+that the host's two cores gave in that round, whatever the program), and the relative
+difference of the energy per particle after the 600 steps.
 
 Set-up of the peers: ../shared/peers/README.md (a venv at /tmp/peers/venv). Run with that
 venv's python from the project root, after `cargo build --release`:
@@ -53,10 +55,27 @@ def lammps(d, n, phi, mode):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def softjam_cmd(d, n, csv_dir, threads):
+    return [softjam_bin(), "bench", "--json", "--protocol", "peer", "--dim", str(d), "--n", str(n),
+            "--threads", str(threads), "--init-dir", csv_dir]
+
+
 def softjam(d, n, csv_dir, threads):
-    out = subprocess.run([softjam_bin(), "bench", "--json", "--protocol", "peer", "--dim", str(d), "--n", str(n),
-                          "--threads", str(threads), "--init-dir", csv_dir], capture_output=True, text=True, check=True)
+    out = subprocess.run(softjam_cmd(d, n, csv_dir, threads), capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def softjam_pair(d, n, csv_dir):
+    """Two 1-thread runs started together: their particle-steps/s added (each times its own
+    window, and the two windows overlap but for the start-up skew)."""
+    procs = [subprocess.Popen(softjam_cmd(d, n, csv_dir, 1), stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    total = 0.0
+    for p in procs:
+        out, _ = p.communicate()
+        if p.returncode != 0:
+            raise subprocess.CalledProcessError(p.returncode, p.args)
+        total += json.loads(out.strip().splitlines()[-1])["particle_steps_per_s"]
+    return total
 
 
 def main():
@@ -67,12 +86,12 @@ def main():
     csv_dir = os.path.join(os.environ.get("PEERS_DATA", "/tmp/peers/data"), "csv")
     os.makedirs(csv_dir, exist_ok=True)
     print(f"{'case':<18} {'LAMMPS 1':>10} {'LAMMPS MPI2':>12} {'softjam 1T':>11} {'softjam 2T':>11} "
-          f"{'2T/MPI2':>8} {'per round':>10} {'2T/1T':>6} {'E/N softjam':>22} {'E/N LAMMPS':>22} {'rel diff':>9} {'B/N':>6}")
+          f"{'2T/MPI2':>8} {'per round':>10} {'2T/1T':>6} {'per round':>10} {'2x1T/1T':>8} {'E/N softjam':>22} {'E/N LAMMPS':>22} {'rel diff':>9} {'B/N':>6}")
     for d, n, phi in CASES:
         if args.only_n and n != args.only_n:
             continue
         write_csv(d, n, phi, csv_dir)
-        res = {"l1": [], "l2": [], "s1": [], "s2": []}
+        res = {"l1": [], "l2": [], "s1": [], "s2": [], "p1": []}
         e_l = e_s = None
         bpn = None
         for _ in range(args.rounds):
@@ -80,6 +99,7 @@ def main():
             b = lammps(d, n, phi, "mpi2")
             s1 = softjam(d, n, csv_dir, 1)
             s2 = softjam(d, n, csv_dir, 2)
+            res["p1"].append(softjam_pair(d, n, csv_dir))
             res["l1"].append(a["particle_steps_per_s_median"])
             res["l2"].append(b["particle_steps_per_s_median"])
             res["s1"].append(s1["particle_steps_per_s"])
@@ -90,8 +110,10 @@ def main():
         # The ratio within each round (its two runs seconds apart): how far the machine moved it.
         per_round = [s / l for s, l in zip(res["s2"], res["l2"])]
         spread = f"{min(per_round):.2f}-{max(per_round):.2f}"
+        threads_round = [b / a for a, b in zip(res["s1"], res["s2"])]
+        threads_spread = f"{min(threads_round):.2f}-{max(threads_round):.2f}"
         print(f"d={d} N=2^{n.bit_length() - 1:<2} phi={phi:<4} {m['l1']:>10.3e} {m['l2']:>12.3e} {m['s1']:>11.3e} "
-              f"{m['s2']:>11.3e} {m['s2'] / m['l2']:>8.2f} {spread:>10} {m['s2'] / m['s1']:>6.2f} {e_s:>22.15e} {e_l:>22.15e} {rel:>9.1e} {bpn:>6.0f}",
+              f"{m['s2']:>11.3e} {m['s2'] / m['l2']:>8.2f} {spread:>10} {m['s2'] / m['s1']:>6.2f} {threads_spread:>10} {m['p1'] / m['s1']:>8.2f} {e_s:>22.15e} {e_l:>22.15e} {rel:>9.1e} {bpn:>6.0f}",
               flush=True)
 
 

@@ -7,7 +7,13 @@
 //! not (it leaves the units idle most cycles). softjam's pair pass and sweep are closer to the
 //! first kind than a scalar code is, so a side-by-side timing taken while the first loop is
 //! slow understates softjam against such a code.
+//!
+//! It also hands a cache line back and forth between two threads: on this project's VM the
+//! two cores were at times near each other (45-65 ns one way) and at times far apart
+//! (210-260 ns), for seconds to minutes at a stretch, and two threads of one process that
+//! share data (softjam's step) are slower while they are far apart, where two processes are not.
 use std::hint::black_box;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 /// 32 independent chains: enough for two 4-wide FMA units with a 4-cycle latency.
@@ -39,6 +45,27 @@ fn latency(iters: u64) -> f64 {
     iters as f64 / t.elapsed().as_secs_f64()
 }
 
+/// Nanoseconds for one hand-over of a cache line between two threads: each waits for the
+/// other's store, then answers (spinning without a pause, which would add its own latency).
+fn handoff(rounds: u64) -> f64 {
+    let flag = AtomicU64::new(0);
+    let elapsed = std::thread::scope(|s| {
+        s.spawn(|| {
+            for i in 0..rounds {
+                while flag.load(Ordering::Acquire) != 2 * i + 1 {}
+                flag.store(2 * i + 2, Ordering::Release);
+            }
+        });
+        let t = Instant::now();
+        for i in 0..rounds {
+            flag.store(2 * i + 1, Ordering::Release);
+            while flag.load(Ordering::Acquire) != 2 * i + 2 {}
+        }
+        t.elapsed()
+    });
+    elapsed.as_secs_f64() * 1e9 / (2 * rounds) as f64
+}
+
 /// (rate alone, rates of two threads at once).
 fn alone_and_paired(f: fn(u64) -> f64, iters: u64) -> (f64, [f64; 2]) {
     // Once unmeasured first: the core that has just been idle comes up to speed.
@@ -58,9 +85,10 @@ fn main() -> Result<(), std::num::ParseIntError> {
     for r in 0..rounds {
         let (ta, tp) = alone_and_paired(throughput, 40_000_000);
         let (la, lp) = alone_and_paired(latency, 300_000_000);
+        let ns = handoff(200_000);
         println!(
             "round {r}: throughput-bound alone {:.2}, each {:.2} {:.2} ({:.2}x alone together); \
-             latency-bound alone {:.3}, each {:.3} {:.3} ({:.2}x)",
+             latency-bound alone {:.3}, each {:.3} {:.3} ({:.2}x); line between the threads {ns:.0} ns",
             ta / 1e9,
             tp[0] / 1e9,
             tp[1] / 1e9,
