@@ -12,6 +12,7 @@ pub fn arg(k: usize, default: usize) -> Result<usize, Error> {
 
 /// Minor page faults of this process so far (getrusage: a system call, cheap enough to
 /// read around every step, where parsing /proc/self/stat took tens of microseconds).
+#[allow(dead_code)] // each example includes this module; not all of them count faults
 pub fn minflt() -> u64 {
     let mut u = std::mem::MaybeUninit::<libc::rusage>::zeroed();
     // SAFETY: getrusage writes a whole rusage into the buffer it is given, which is one
