@@ -87,6 +87,7 @@ impl<const D: usize> VerletList<D> {
             radii,
             bx,
             reach,
+            far: self.skin - reach,
             tops,
             slow2,
             most,
@@ -110,11 +111,7 @@ impl<const D: usize> VerletList<D> {
             };
             (check.blocks(0..blocks), none)
         };
-        let ids = a.fast + b.fast;
-        if ids == 0 {
-            return true;
-        }
-        ids <= most && cells_fit && a.covered && b.covered
+        a.covered && b.covered && a.fast + b.fast <= most
     }
 }
 
@@ -129,6 +126,9 @@ struct Check<'a, const D: usize> {
     radii: &'a [f64],
     bx: &'a PeriodicBox<D>,
     reach: f64,
+    /// skin − reach: a particle that moved farther could meet another fast one whose build
+    /// cell is not next to it, and is not told (so not covered; NaN neither).
+    far: f64,
     tops: &'a [f64],
     slow2: f64,
     most: usize,
@@ -138,7 +138,8 @@ struct Check<'a, const D: usize> {
 
 /// A stretch of blocks: its fast particles, and whether none of them has moved too far or
 /// meets a particle within reach that the list does not hold (false as well once it finds
-/// more fast particles than the whole check allows).
+/// more fast particles than the whole check allows, or fast ones without the build's cells;
+/// true for a stretch without fast particles).
 struct Part {
     fast: usize,
     covered: bool,
@@ -153,9 +154,7 @@ impl<const D: usize> Check<'_, D> {
             fast,
             covered: false,
         };
-        // A particle that moved farther than skin − reach could meet another fast one whose
-        // build cell is not next to it: not told, so not covered (NaN neither).
-        let far = self.list.skin - self.reach;
+        let far = self.far;
         // The fast particles with their displacements.
         let mut ids: Vec<(usize, f64)> = Vec::new();
         for b in blocks {
@@ -164,7 +163,7 @@ impl<const D: usize> Check<'_, D> {
                 continue;
             }
             if !(top <= far * far) {
-                return not_covered(ids.len().max(1));
+                return not_covered(ids.len());
             }
             for i in b * FAST_BLOCK..((b + 1) * FAST_BLOCK).min(n) {
                 let d = bx.delta(&pos[i], &x_build[i]);
@@ -179,13 +178,12 @@ impl<const D: usize> Check<'_, D> {
             }
         }
         let fast = ids.len();
-        let Some(grid) = self.grid else {
-            return not_covered(fast);
+        let covered = match self.grid {
+            _ if fast == 0 => true,
+            Some(grid) => self.around(grid, &ids),
+            None => false,
         };
-        Part {
-            fast,
-            covered: self.around(grid, &ids),
-        }
+        Part { fast, covered }
     }
 
     /// Whether no particle near one of the fast ones `ids` is within reach of it and out of
@@ -210,7 +208,7 @@ impl<const D: usize> Check<'_, D> {
         // skin − reach (less a part in 10⁹ for rounding); a candidate's displacement is at
         // most its block's largest, so most candidates, and most cells, are passed over on a
         // load or two.
-        let gap = (skin - reach) * (1.0 - 1e-9);
+        let gap = self.far * (1.0 - 1e-9);
         for &(i, a) in ids {
             let need = gap - a;
             let need2 = if need > 0.0 { need * need } else { -1.0 };
